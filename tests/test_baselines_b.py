@@ -63,17 +63,17 @@ def _scen(law, surface, controller=None, environment=None, robot=None, run=None)
 FLAT_OFFSET = {"profile": "flat", "reference_profile": "flat", "reference_offset": 0.005}
 
 
-_XF = pytest.mark.xfail(strict=True, reason="measured: k_hat 5217 (ekf) / 6924 (oiac-plus) N/m for a "
-                        "true 8000 - the EKF's first-contact update puts the misfit into the surface "
-                        "offset d, not k (open issue, see report)")
+_XF = pytest.mark.xfail(strict=True, reason="measured: k_hat 5217 N/m (ekf) for a true 8000 - the "
+                        "EKF's first-contact update puts the misfit into the surface offset, not k "
+                        "(see the issue's report)")
 
 
 @pytest.mark.parametrize("law,K_e", [("rls", 8000.0), pytest.param("ekf", 8000.0, marks=_XF),
-                                     pytest.param("oiac-plus", 8000.0, marks=_XF)])
+                                     ("oiac-plus", 8000.0)])
 def test_estimators_converge_in_closed_loop(law, K_e):
     """Flat surface at 0, told 5 mm too deep, K_e 8000 vs nominal 5000: k_hat within 5 %, x_hat_e
     within 0.2 mm."""
-    sc = _scen(law, FLAT_OFFSET, environment={"K_e": K_e}, controller={"oiacp_r_f": 1e-6})
+    sc = _scen(law, FLAT_OFFSET, environment={"K_e": K_e})
     mod = get_law(law)
     res = simulate(sc)
     # the same closed loop stepped by hand, to read the law's final state
@@ -126,10 +126,12 @@ CASES = {
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_oiac_plus_beats_admittance_where_told_wrong(case):
-    """Measured (README table): oiac-plus's steady RMS is 0.0006-0.023 N where the admittance has
-    0.9-38 N; asserted with a wide margin: < 10 % of the admittance's and < 0.1 N, no contact loss."""
+    """With a surface tracker fast enough for the deviation (6 Hz against the 0.5 Hz curve; at the
+    default 2 Hz the curve leaves 0.13 N), measured: oiac-plus's steady RMS is 0.0007-0.023 N where
+    the admittance has 0.9-38 N; asserted with a wide margin: < 10 % of the admittance's and < 0.1 N,
+    no contact loss."""
     kw = CASES[case]
-    extra = {"oiacp_r_f": 1e-6, **kw.get("controller", {})}
+    extra = {"oiacp_surface_bw": 6.0, **kw.get("controller", {})}
     plus = simulate(_scen("oiac-plus", kw["surface"], extra, robot=kw.get("robot"), run={"duration": 6.0}))
     base = simulate(_scen("admittance", kw["surface"], robot=kw.get("robot"), run={"duration": 6.0}))
     assert plus.metrics["contact_loss_fraction"] == 0.0

@@ -122,10 +122,13 @@ def simulate(scenario: Scenario, *, trace: bool = False, log: str | Path | None 
 
 def simulate_batch(base: Scenario, overrides: Mapping[str, Sequence[Any]] | None = None, *,
                    trace: bool = False, log: str | Path | None = None,
-                   progress: Callable[[float], None] | None = None) -> BatchResult:
+                   progress: Callable[[float], None] | None = None,
+                   common_noise: bool = False) -> BatchResult:
     """Run ``base`` with numeric keys varied over a batch: ``{"controller.K_r": [0.6, 1, 1.6]}``
     (all lists the same length N; member i takes element i of each). Values are validated against
-    the schema like a scenario's. Memory grows with N only (metrics accumulate as the run goes),
+    the schema like a scenario's. Each member draws its own sensor noise and gain error from the
+    run's seed, unless ``common_noise``: then all members share one draw (common random numbers,
+    for comparing designs on the same realisation). Memory grows with N only (metrics accumulate as the run goes),
     unless ``trace`` asks for the full time series (n_steps x N per column)."""
     if base.robot.plant != "axis":
         raise ScenarioError(f"batch error: robot.plant = {base.robot.plant!r}: batches run on the 'axis' "
@@ -143,7 +146,7 @@ def simulate_batch(base: Scenario, overrides: Mapping[str, Sequence[Any]] | None
     if log is not None and n != 1:
         raise ScenarioError("batch error: a CSV log is written for a single scenario only")
     t0 = time.perf_counter()
-    metrics, tr = _execute(base, ov, (n,), trace, log, progress)
+    metrics, tr = _execute(base, ov, (n,), trace, log, progress, common_noise)
     return BatchResult(base, ov, metrics, tr, time.perf_counter() - t0, n)
 
 
@@ -208,7 +211,8 @@ def reference(told: Profile, t: float, feed: Any, penetration: Any) -> Reference
 
 def _execute(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...],
              want_trace: bool, log_path: str | Path | None,
-             progress: Callable[[float], None] | None) -> tuple[dict[str, np.ndarray], Trace | None]:
+             progress: Callable[[float], None] | None,
+             common_noise: bool = False) -> tuple[dict[str, np.ndarray], Trace | None]:
     Ts, n_steps = base.run.Ts, base.n_steps
     c = _values(base, ov, "controller")
     feed = _values(base, ov, "surface")["feed"]
@@ -217,6 +221,7 @@ def _execute(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...
     p = law_params(law, c, Ts)
     F_d, K_nom = c["F_d"], c["K_e_nominal"]
     plant = make_plant(base, ov, shape)
+    plant.common_noise = common_noise
     truth = getattr(law, "USES_TRUTH", False)
     e = _values(base, ov, "environment")
     if truth:  # told the real surface, and its stiffness

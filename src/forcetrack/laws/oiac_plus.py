@@ -23,9 +23,13 @@ Identification: an extended Kalman filter, per period T_s (s), on
 
   q_j = (2 pi f_s)^6 r_f T_s / K_e_nominal^2, f_s = ``oiacp_surface_bw`` (Hz): the surface tracker's
   steady state is then a 3rd-order Butterworth observer of bandwidth f_s (the position-measurement
-  noise is r_f / K_e^2). The 4x4 P is carried as ten scalars (scalar arithmetic, batches
+  noise is r_f / K_e^2). Why a bandwidth well below the contact loop's crossover k / B (about
+  6 Hz at 5000 N/m and B = 141 N s/m): the tracker's surface is x_e = X_a - F / k low-passed at f_s, so
+  feeding its rate forward cancels the force loop's own low-pass on sensor noise up to about f_s
+  (below f_s the force follows the noise almost one to one); above f_s the loop filters as the
+  oracle's does. The default 2 Hz is a third of that crossover. The 4x4 P is carried as ten scalars (scalar arithmetic, batches
   elementwise). Prior: z_0 = [0, 0, 0, K_e_nominal] (the told surface is right), P_0 =
-  diag((0.02 m)^2, (0.5 m/s)^2, (2 m/s^2)^2, K_e_nominal^2). Out of contact (F <= ``oiacp_f_min``)
+  diag((0.02 m)^2, (0.05 m/s)^2, (0.5 m/s^2)^2, K_e_nominal^2). Out of contact (F <= ``oiacp_f_min``)
   z and P are frozen: a force of zero carries no information. k_hat = clip(k_e, K_e_nominal/20,
   20 K_e_nominal) (guards k_hat <= 0).
 
@@ -47,7 +51,7 @@ Damping scheduled on the stiffness estimate (rule):
     B = clip( max( 2 zeta sqrt(M_r (K_r + k_hat)),  k_hat tau / PHI_LAG ),  B_min, B_max )
 
   2 zeta sqrt(M_r (K_r + k)) keeps the contact loop M_r s^2 + B s + (K_r + k) at damping ratio
-  zeta (``oiacp_zeta``) as the stiffness changes; k tau / PHI_LAG keeps the force-loop crossover
+  zeta (``oiacp_zeta``; default 1, critical) as the stiffness changes; k tau / PHI_LAG keeps the force-loop crossover
   omega_c ~ k / B below PHI_LAG / tau (PHI_LAG = 0.5 rad: at most ~29 deg of phase lost to the
   lag/delay), the minimum damping that the discrete loop analysis (``forcetrack stability``) needs
   with a servo lag; B_min, B_max = ``oiacp_B_min``, ``oiacp_B_max`` (N s/m).
@@ -55,11 +59,11 @@ Damping scheduled on the stiffness estimate (rule):
 Admittance (Eq. 14 with the scheduled B) plus Jung's integral of the force error, which removes
 what the feed-forward leaves (estimation lag and bias), in contact only, semi-implicit Euler:
 
-    Phi_k   = Phi_(k-1) - sigma (F_d - F)_(k-1) / B          (``oiacp_sigma``)
+    Phi_k   = Phi_(k-1) - (Ts / tau_i) (F_d - F)_(k-1) / B     (tau_i = ``oiacp_tau_i``, s)
     Xddot_t = Xddot_d + [ (F_d - F) - B (Xdot_t - Xdot_d + Phi) - K_r (X_t - X_d) ] / M_r
 
-Units: M_r N s^2/m, K_r N/m, F_d N, K_e_nominal N/m, B N s/m, positions m, Ts s. B_r is not used
-(the damping is scheduled).
+Units: M_r N s^2/m, K_r N/m, F_d N, K_e_nominal N/m, B N s/m, positions m, Ts s. B_r is the
+damping out of contact only (the approach and free motion; in contact the damping is scheduled).
 """
 
 from __future__ import annotations
@@ -75,7 +79,15 @@ from .rls import admittance_step
 name = "oiac-plus"
 
 PARAMETERS = {
-    "oiacp_zeta": {"default": 0.9, "unit": "-", "doc": "damping ratio kept by the scheduled damping "
+    # the two main knobs first (the benchmark's tuner takes a law's first keys in declaration order)
+    "oiacp_surface_bw": {"default": 2.0, "unit": "Hz", "doc": "bandwidth of the surface tracker (sets its "
+                         "jerk process noise q_j); the feed-forward widens the band in which sensor noise "
+                         "reaches the force up to about this", "gt": 0.0, "le": 1e3},
+    "oiacp_tau_i": {"default": 0.1, "unit": "s", "doc": "time constant of the force-error integral "
+                    "Phi += -(Ts / tau_i) dF / B (in contact, while |dF| <= 0.1 F_d; removes what the "
+                    "feed-forward leaves; stable above M_r / B + Ts); 0 = no integral",
+                    "ge": 0.0, "le": 1e3},
+    "oiacp_zeta": {"default": 1.0, "unit": "-", "doc": "damping ratio kept by the scheduled damping "
                    "B = 2 zeta sqrt(M_r (K_r + k_hat))", "gt": 0.0, "le": 10.0},
     "oiacp_B_min": {"default": 10.0, "unit": "N s/m", "doc": "floor of the scheduled damping",
                     "ge": 0.0, "le": 1e6},
@@ -83,21 +95,19 @@ PARAMETERS = {
                     "gt": 0.0, "le": 1e6},
     "oiacp_lag": {"default": 0.0, "unit": "s", "doc": "servo lag + transport delay to allow for (feed-"
                   "forward prediction and damping floor k_hat lag / 0.5)", "ge": 0.0, "le": 1.0},
-    "oiacp_q_j": {"default": 0.02, "unit": "m^2/s^5", "doc": "jerk process-noise density of the surface "
-                  "tracker (how fast the surface may bend)", "gt": 0.0, "le": 1e12},
     "oiacp_q_k": {"default": 100.0, "unit": "(N/m)^2/s", "doc": "process noise of the stiffness random walk",
                   "ge": 0.0, "le": 1e14},
     "oiacp_r_f": {"default": 0.25, "unit": "N^2", "doc": "variance of the force measurement",
                   "gt": 0.0, "le": 1e6},
-    "oiacp_sigma": {"default": 0.02, "unit": "-", "doc": "gain of the force-error integral Phi += -sigma dF / B "
-                    "(in contact; removes what the feed-forward leaves; stable below B Ts / (M_r + B Ts))",
-                    "ge": 0.0, "le": 1.0},
     "oiacp_f_min": {"default": 1.0, "unit": "N", "doc": "force above which the tool counts as in "
                     "contact (the estimator updates only then)", "ge": 0.0, "le": 1e4},
 }
 
+
 #: phase (rad) the lag may take at the force-loop crossover: B >= k_hat tau / PHI_LAG
 PHI_LAG = 0.5
+#: the force-error integral runs only while |F_d - F| <= INT_BAND F_d
+INT_BAND = 0.1
 #: k_hat is clipped to [K_e_nominal / K_RANGE, K_e_nominal * K_RANGE]
 K_RANGE = 20.0
 #: prior standard deviations of d (m), its rate (m/s), its acceleration (m/s^2); k_e: K_e_nominal
@@ -121,7 +131,7 @@ class Params(NamedTuple):
     r_f: Any
     f_min: Any
     Ts: float
-    sigma: Any = 0.0  # -, gain of the force-error integral (Jung's Phi), in contact only
+    sigma: Any = 0.0  # -, per-period gain Ts / tau_i of the force-error integral (Jung's Phi), in contact only
 
 
 class State(NamedTuple):
@@ -139,13 +149,34 @@ class State(NamedTuple):
     contact: Any  # bool, in contact in the last period
     seen: Any  # bool, in contact at least once
     phi: Any = 0.0  # m/s, integral of the force error (Jung's Phi), frozen out of contact
+    nf: Any = 0.0  # readings seen before the first contact
+    f_mean: Any = 0.0  # N, their mean
+    f_m2: Any = 0.0  # N^2, the sum of their squared deviations (Welford)
+    r_f: Any = 0.0  # N^2, the measurement variance used: max(oiacp_r_f, the free-space variance)
 
 
 def params(values: Mapping[str, Any], Ts: float) -> Params:
     g = lambda k: values.get(k, PARAMETERS[k]["default"])  # noqa: E731
     return Params(values["M_r"], values["B_r"], values["K_r"], values["F_d"], values["K_e_nominal"],
-                  g("oiacp_zeta"), g("oiacp_B_min"), g("oiacp_B_max"), g("oiacp_lag"), g("oiacp_q_j"),
-                  g("oiacp_q_k"), g("oiacp_r_f"), g("oiacp_f_min"), Ts, g("oiacp_sigma"))
+                  g("oiacp_zeta"), g("oiacp_B_min"), g("oiacp_B_max"), g("oiacp_lag"),
+                  jerk_density(g("oiacp_surface_bw"), g("oiacp_r_f"), Ts, values["K_e_nominal"]),
+                  g("oiacp_q_k"), g("oiacp_r_f"), g("oiacp_f_min"), Ts,
+                  _integral_gain(g("oiacp_tau_i"), Ts))
+
+
+def _integral_gain(tau_i: Any, Ts: float) -> Any:
+    """Ts / tau_i (-), 0 where tau_i = 0 (no integral)."""
+    if isinstance(tau_i, (int, float)):
+        return Ts / tau_i if tau_i > 0 else 0.0
+    tau = np.asarray(tau_i, dtype=float)
+    return np.where(tau > 0, Ts / np.where(tau > 0, tau, 1.0), 0.0)
+
+
+def jerk_density(f_s: Any, r_f: Any, Ts: float, K_e_nominal: Any) -> Any:
+    """q_j = (2 pi f_s)^6 r_f Ts / K_e_nominal^2 (m^2/s^5): the jerk density whose steady-state
+    tracker is a 3rd-order Butterworth observer of bandwidth f_s (Hz) for the position noise
+    r_f / K_e_nominal^2 (m^2) sampled every Ts (s)."""
+    return (2.0 * np.pi * f_s) ** 6 * r_f * Ts / K_e_nominal ** 2
 
 
 def scheduled_damping(p: Params, k_hat: Any) -> Any:
@@ -161,7 +192,7 @@ def init(p: Params, X0: Any, ref: Reference) -> State:
     P = tuple((diag[i] if i == j else 0.0) + zero for i, j in _IDX)
     k = p.K_e_nominal + zero
     return State(X0 + zero, zero, zero, zero, zero, zero, k, P, k, ref.X_e + zero,
-                 scheduled_damping(p, k), zero > 1.0, zero > 1.0, zero)
+                 scheduled_damping(p, k), zero > 1.0, zero > 1.0, zero, zero, zero, zero, p.r_f + zero)
 
 
 def _full(P: tuple) -> list[list[Any]]:
@@ -172,7 +203,7 @@ def _full(P: tuple) -> list[list[Any]]:
     return m
 
 
-def _predict(p: Params, s: State) -> tuple[Any, Any, Any, list[list[Any]]]:
+def _predict(p: Params, s: State, q_j: Any) -> tuple[Any, Any, Any, list[list[Any]]]:
     T = p.Ts
     h = 0.5 * T * T
     d = s.d + T * s.v + h * s.a
@@ -183,7 +214,7 @@ def _predict(p: Params, s: State) -> tuple[Any, Any, Any, list[list[Any]]]:
          [m[1][j] + T * m[2][j] for j in range(4)], m[2], m[3]]
     # (Phi P) Phi^T
     n = [[ri[0] + T * ri[1] + h * ri[2], ri[1] + T * ri[2], ri[2], ri[3]] for ri in r]
-    q, T2, T3 = p.q_j, T * T, T * T * T
+    q, T2, T3 = q_j, T * T, T * T * T
     n[0][0] = n[0][0] + q * T3 * T2 / 20.0
     n[0][1] = n[0][1] + q * T2 * T2 / 8.0
     n[0][2] = n[0][2] + q * T3 / 6.0
@@ -199,24 +230,39 @@ def step(p: Params, s: State, F: Any, ref: Reference, X_a: Any = None) -> tuple[
     admittance. F: the force the law is given (N); X_a: measured position (m; X_t(k-1) if None)."""
     if X_a is None:
         X_a = s.X_t
-    d, v, a, n = _predict(p, s)
+    # the sensor's noise measured in free space, before the first contact (Welford): the reading is
+    # noise and vibration alone there; the filter uses r = max(oiacp_r_f, that variance), and its
+    # jerk density scales with r so that the tracker keeps the bandwidth f_s
+    pre = _num.where(s.seen | (F > p.f_min), 0.0, 1.0)
+    nf = s.nf + pre
+    dm = F - s.f_mean
+    f_mean = s.f_mean + pre * dm / _num.maximum(nf, 1.0)
+    f_m2 = s.f_m2 + pre * dm * (F - f_mean)
+    r_f = _num.where(nf >= 2.0, _num.maximum(p.r_f, f_m2 / _num.maximum(nf - 1.0, 1.0)), p.r_f + 0.0 * F)
+    d, v, a, n = _predict(p, s, p.q_j * (r_f / p.r_f))
     k = s.k
     # at the first contact, place the surface estimate where the force says it is
     # (x_hat_e = X_a - F / k_hat): the told surface may be centimetres off, and the filter's
     # product k (X_a - x_e) is badly conditioned that far from the truth
-    first = (F > p.f_min) & ~s.seen
-    d = _num.where(first, X_a - ref.X_e - F / k, d)
+    # (and again at every contact onset, after a bounce or lift-off: the surface went on moving
+    # unseen, and the prediction may be far off)
+    c = F > p.f_min
+    onset = _num.where(s.seen, False, c)
+    d = _num.where(onset, X_a - ref.X_e - F / k, d)
     delta = X_a - ref.X_e - d
     u = [-k * n[i][0] + delta * n[i][3] for i in range(4)]
-    S = -k * u[0] + delta * u[3] + p.r_f
+    S = -k * u[0] + delta * u[3] + r_f
     innov = F - k * delta
-    c = F > p.f_min
-    g = innov / S
+    # in contact the update; out of contact the state is held (a zero force carries no
+    # information, and extrapolating the surface's rates unseen runs away) while P grows by the
+    # prediction (the surface may move unseen: the filter is open to re-learning at re-contact)
+    w = _num.where(c, 1.0 / S, 0.0 * S)
+    g = innov * w
     d = _num.where(c, d + u[0] * g, s.d)
     v = _num.where(c, v + u[1] * g, s.v)
     a = _num.where(c, a + u[2] * g, s.a)
     k = _num.where(c, k + u[3] * g, s.k)
-    P = tuple(_num.where(c, n[i][j] - u[i] * u[j] / S, old) for (i, j), old in zip(_IDX, s.P))
+    P = tuple(n[i][j] - u[i] * u[j] * w for i, j in _IDX)
     Kn = p.K_e_nominal
     # projection onto [K_e_nominal / K_RANGE, K_e_nominal K_RANGE]: the filter's own k stays positive
     k = np.clip(k, Kn / K_RANGE, Kn * K_RANGE) if not isinstance(k, float) else \
@@ -230,10 +276,13 @@ def step(p: Params, s: State, F: Any, ref: Reference, X_a: Any = None) -> tuple[
     v_ff = ref.Xdot_d + cf * (v + p.lag * a_ff)
     B = _num.where(c, scheduled_damping(p, k_hat), p.B_r)
     # Jung's integral of the force error, in contact only (no wind-up during the approach):
-    # M e'' + B (e' + Phi) = dF with Phi_k = Phi_(k-1) - sigma dF_(k-1) / B
-    phi = s.phi - cf * p.sigma * s.dF / B
+    # M e'' + B (e' + Phi) = dF with Phi_k = Phi_(k-1) - (Ts / tau_i) dF_(k-1) / B
+    # conditional integration (anti-windup): only while tracking, |F_d - F| <= INT_BAND F_d, not
+    # through an impact or a bounce, whose large errors would wind Phi up and unwind slowly
+    ci = cf * (np.abs(s.dF) <= INT_BAND * np.abs(p.F_d))
+    phi = s.phi - ci * p.sigma * s.dF / B
     X_t, Xdot_t, dF = admittance_step(p, s, F, X_d, v_ff - phi, a_ff, B)
-    return X_t, State(X_t, Xdot_t, dF, d, v, a, k, P, k_hat, xe_hat, B, c, seen, phi)
+    return X_t, State(X_t, Xdot_t, dF, d, v, a, k, P, k_hat, xe_hat, B, c, seen, phi, nf, f_mean, f_m2, r_f)
 
 
 def stiffness_estimate(s: State) -> Any:

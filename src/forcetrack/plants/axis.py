@@ -43,6 +43,9 @@ class AxisPlant:
     K_e_variation: Any = 0.0  # N/m
     K_e_period: Any = 4.0  # s
     duration: float = 0.0  # s, for the "steps" profile
+    #: common random numbers: every member of a batch gets the same noise draw and gain error
+    #: (compares designs on one realisation); False: each member its own
+    common_noise: bool = False
 
     def stiffness(self, t: float) -> Any:
         """K_e at time t (s): constant, K_e + dK sin(2 pi t / period), or K_e + dK in the middle third."""
@@ -59,7 +62,7 @@ class AxisPlant:
     def reset(self) -> Observation:
         self._k = 0
         self._rng = np.random.default_rng(self.seed)
-        self._sensor = self.sensor.with_gain_error(self._rng, self.shape)
+        self._sensor = self.sensor.with_gain_error(self._rng, () if self.common_noise else self.shape)
         X_e, Xdot_e, _ = self.surface.along_path(0.0, self.feed)
         self.X_a = np.broadcast_to(X_e - self.start_gap, self.shape).astype(float)
         self._buf = [self.X_a.copy() for _ in range(self.delay_steps)]
@@ -82,7 +85,7 @@ class AxisPlant:
 
     def _observe(self, t: float, delta: Any, delta_dot: Any, X_e: Any) -> Observation:
         F_true = contact_force(self.contact, delta, delta_dot, self.stiffness(t), self.B_e, self.exponent)
-        F = self._sensor.read(F_true, t, self._rng)
+        F = self._sensor.read(F_true, t, self._rng, () if self.common_noise else None)
         return Observation(t, self.X_a, F, F_true, X_e)
 
 

@@ -35,11 +35,13 @@ class Sensor:
         e = rng.uniform(-1.0, 1.0, shape) * self.accuracy
         return replace(self, gain=1.0 + e)
 
-    def read(self, F: Any, t: float, rng: np.random.Generator | None) -> Any:
-        """The reading in N of true force F (N) at time t (s)."""
+    def read(self, F: Any, t: float, rng: np.random.Generator | None,
+             noise_shape: tuple[int, ...] | None = None) -> Any:
+        """The reading in N of true force F (N) at time t (s); the noise is drawn with
+        ``noise_shape`` (default: F's shape; () = one draw shared by a whole batch)."""
         y = (F if isinstance(self.gain, float) and self.gain == 1.0 else self.gain * F) + self.bias
         if np.any(self.noise_std) and rng is not None:
-            y = y + self.noise_std * rng.standard_normal(np.shape(F))
+            y = y + self.noise_std * rng.standard_normal(np.shape(F) if noise_shape is None else noise_shape)
         if np.any(self.vibration_amplitude):
             y = y + self.vibration_amplitude * np.sin(2.0 * math.pi * self.vibration_frequency * t)
         res = self.resolution
