@@ -146,8 +146,107 @@ def test_stability_report_for_identifying_laws():
                                      controller={"oiacp_lag": 0.012}))
         assert law in rep["note"] and "converged" in rep["note"]
         if law == "oiac-plus":
-            # scheduled B = max(2 0.9 sqrt(5000.6), 5000 * 0.012 / 0.5) = 127.3 N s/m: stable,
+            # scheduled B = max(2 sqrt(5000.6), 5000 * 0.012 / 0.5) = 141.4 N s/m: stable,
             # where the admittance with B_r = 40 is not
             assert rep["stable"] and rep["phase_margin_deg"] > 30.0
         else:
             assert not rep["stable"]
+
+
+def _oiacp_Q(p, r):
+    """The process noise of one oiac-plus prediction, by hand (jerk chain + stiffness walk)."""
+    T = p.Ts
+    qj = (2 * np.pi * 2.0) ** 6 * r * T / 5000.0 ** 2  # default oiacp_surface_bw = 2 Hz
+    Q = np.zeros((4, 4))
+    Q[:3, :3] = qj * np.array([[T ** 5 / 20, T ** 4 / 8, T ** 3 / 6],
+                               [T ** 4 / 8, T ** 3 / 3, T ** 2 / 2],
+                               [T ** 3 / 6, T ** 2 / 2, T]])
+    Q[3, 3] = 100.0 * T  # default oiacp_q_k
+    return Q
+
+
+def _oiacp_P(s):
+    from forcetrack.laws.oiac_plus import _IDX
+
+    P = np.zeros((4, 4))
+    for (i, j), v in zip(_IDX, s.P):
+        P[i, j] = P[j, i] = v
+    return P
+
+
+def test_oiac_plus_steps_by_hand():
+    """Two periods in free space (state held, P predicted, noise statistics), then the first contact:
+    the surface placed where the force says it is, the filter's update with a zero innovation, the
+    reference, the scheduled damping (critical: 2 sqrt(M_r (K_r + k))) and Eq. 14's step."""
+    law = get_law("oiac-plus")
+    p = law.params(VALS, 0.002)
+    T = p.Ts
+    Phi = np.array([[1, T, T * T / 2, 0], [0, 1, T, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+    s0 = law.init(p, 0.0, REF)
+    P = np.diag([0.02 ** 2, 0.05 ** 2, 0.5 ** 2, 5000.0 ** 2])
+    assert _oiacp_P(s0) == pytest.approx(P, rel=1e-12)
+    X, s1 = law.step(p, s0, 0.3, REF, 0.0)
+    P = Phi @ P @ Phi.T + _oiacp_Q(p, 0.25)
+    assert _oiacp_P(s1) == pytest.approx(P, rel=1e-12)
+    assert (s1.d, s1.v, s1.a, s1.k, s1.B, s1.phi) == (0.0, 0.0, 0.0, 5000.0, 40.0, 0.0)
+    # Eq. 14 out of contact with B = B_r: X_d = X_e + F_d / k_hat = 0.011
+    acc = (50.0 - 0.3 - 40.0 * 0.0 - 0.6 * (0.0 - 0.011)) / 1.0
+    assert s1.Xdot_t == pytest.approx(T * acc, rel=1e-12) and X == pytest.approx(T * T * acc, rel=1e-12)
+    _, s2 = law.step(p, s1, 0.5, REF, 0.0)
+    assert (s2.nf, s2.f_mean, s2.f_m2, s2.r_f) == pytest.approx((2.0, 0.4, 0.02, 0.25))
+    P = Phi @ P @ Phi.T + _oiacp_Q(p, 0.25)
+    # first contact: F = 12 N at X_a = 4 mm
+    X_a, F = 0.004, 12.0
+    X3, s3 = law.step(p, s2, F, REF, X_a)
+    P = Phi @ P @ Phi.T + _oiacp_Q(p, 0.25)
+    d = X_a - REF.X_e - F / 5000.0
+    H = np.array([-5000.0, 0.0, 0.0, X_a - REF.X_e - d])
+    S = H @ P @ H + 0.25
+    K = P @ H / S
+    assert (s3.d, s3.v, s3.a, s3.k) == pytest.approx((d, 0.0, 0.0, 5000.0), abs=1e-15)
+    # (P - K S K^T cancels to 1e-6 of its terms in places: compared to 1e-5)
+    assert _oiacp_P(s3) == pytest.approx(P - np.outer(K, K) * S, rel=1e-5, abs=1e-15)
+    assert s3.xe_hat == pytest.approx(REF.X_e + d)
+    B = 2.0 * np.sqrt(1.0 * (0.6 + 5000.0))
+    assert s3.B == pytest.approx(B, rel=1e-12)
+    # |dF| of the last period (49.5 N) > 0.1 F_d: the integral does not run through the impact
+    assert s3.phi == 0.0
+    X_d = REF.X_e + d + 50.0 / 5000.0
+    acc = (50.0 - F - B * (s2.Xdot_t - 0.0) - 0.6 * (s2.X_t - X_d)) / 1.0
+    xdot = s2.Xdot_t + T * acc
+    assert s3.Xdot_t == pytest.approx(xdot, rel=1e-12) and X3 == pytest.approx(s2.X_t + T * xdot, rel=1e-12)
+
+
+def test_oiac_plus_measures_the_noise_in_free_space_and_integrates_only_while_tracking():
+    law = get_law("oiac-plus")
+    p = law.params(VALS, 0.002)
+    rng = np.random.default_rng(3)
+    noise = rng.normal(0.0, 0.9, 200)
+    s = law.init(p, 0.0, REF)
+    for f in noise:
+        _, s = law.step(p, s, float(min(f, 0.99)), REF, 0.0)
+    clipped = np.minimum(noise, 0.99)
+    assert s.r_f == pytest.approx(np.var(clipped, ddof=1), rel=1e-9)
+    assert s.r_f > 0.25  # above the floor oiacp_r_f: it is used
+    # in contact and tracking (|dF| <= 0.1 F_d): Phi -= (Ts / tau_i) dF / B
+    s = s._replace(seen=True, contact=True, dF=2.0)
+    _, s2 = law.step(p, s, 48.0, REF, REF.X_e + 48.0 / 5000.0)
+    assert s2.phi == pytest.approx(s.phi - (0.002 / 0.1) * 2.0 / s2.B, rel=1e-12)
+    # tau_i = 0: no integral
+    p0 = law.params({**VALS, "oiacp_tau_i": 0.0}, 0.002)
+    _, s3 = law.step(p0, s, 48.0, REF, REF.X_e + 48.0 / 5000.0)
+    assert s3.phi == s.phi
+
+
+def test_oiac_plus_keeps_contact_over_noise_realisations():
+    """The polishing setting (8 ms lag, 0.1 N noise, 0.4 N vibration) over 16 noise realisations:
+    never loses contact (an earlier design did in 1 of 8: a spurious surface-rate estimate
+    extrapolated out of contact)."""
+    from forcetrack.experiments import bench as B
+    from forcetrack.run import simulate_batch
+
+    bs = next(b for b in B.CATALOG if b.name == "polishing-10N")
+    sc = B.bench_scenario(bs, "oiac-plus", B.load_tuned()["oiac-plus"], 4.0)
+    m = simulate_batch(sc, {"controller.F_d": [sc.controller.F_d] * 16}).metrics
+    assert np.all(m["contact_loss_fraction"] == 0.0)
+    assert np.all(m["force_error_rms"] < 0.1)

@@ -49,3 +49,53 @@ def test_quick_bench_cli_json_and_report(tmp_path, capsys):
     for s in ("duan-slope", "told-tilt", "paper-curved-told-flat"):
         o = res[(s, "oracle")]["force_error_rms"]
         assert o <= res[(s, "admittance")]["force_error_rms"] + 1e-9
+
+    # noisy scenarios are the mean over NOISE_REPEATS realisations
+    for s in ("noise-vibration", "polishing-10N"):
+        assert res[(s, "oracle")]["repeats"] == B.NOISE_REPEATS
+    assert "repeats" not in res[("duan-slope", "oracle")]
+
+
+def test_common_random_numbers_in_batches():
+    """common_noise: every member the same draw (identical metrics for identical members), the
+    single run's realisation; without: each member its own."""
+    from forcetrack.run import simulate, simulate_batch
+
+    bs = next(b for b in B.CATALOG if b.name == "noise-vibration")
+    sc = B.bench_scenario(bs, "admittance", {}, 1.0)
+    ov = {"controller.F_d": [sc.controller.F_d] * 3}
+    same = simulate_batch(sc, ov, common_noise=True).metrics["force_error_rms"]
+    own = simulate_batch(sc, ov).metrics["force_error_rms"]
+    single = simulate(sc).metrics["force_error_rms"]
+    assert same[0] == same[1] == same[2]
+    assert len(set(own.tolist())) == 3
+    assert same[0] == single
+
+
+def test_noise_repeats_and_law_knowledge():
+    cat = {b.name: b for b in B.CATALOG}
+    assert B.noise_repeats(B.bench_scenario(cat["noise-vibration"], "oracle", {})) == B.NOISE_REPEATS
+    assert B.noise_repeats(B.bench_scenario(cat["duan-slope"], "oracle", {})) == 1
+    # oiac-plus is told the servo lag + delay (10 ms + 1 period of 2 ms); no other law is
+    sc = B.bench_scenario(cat["servo-lag-delay"], "oiac-plus", {})
+    assert sc.controller.oiacp_lag == 0.012
+    assert B.law_knowledge("jung", sc) == {}
+    # a tuned or given value wins over the knowledge
+    assert B.bench_scenario(cat["servo-lag-delay"], "oiac-plus", {"oiacp_lag": 0.0}).controller.oiacp_lag == 0.0
+
+
+def test_claims_use_the_resolution_floor():
+    """Both RMS raised to resolution/sqrt(12) before the 1.5x check; sub-floor ties are named."""
+    res = B.BenchResult("axis", True)
+    q = 0.002
+    rows = {("duan-slope", "oiac-plus"): 5.0e-4, ("duan-slope", "oracle"): 3e-10, ("duan-slope", "dahi"): 4e-4,
+            ("noise-vibration", "oiac-plus"): 0.2, ("noise-vibration", "oracle"): 0.1,
+            ("noise-vibration", "dahi"): 0.3}
+    for (s, law), v in rows.items():
+        res.results.append({"scenario": s, "law": law, "force_error_rms": v, "contact_loss_fraction": 0.0,
+                            "resolution": q})
+    lines = {ln.split("`")[1]: ln for ln in B.claims(res)}
+    assert "x1 at the resolution floor" in lines["duan-slope"]
+    assert "within 1.5x oracle: yes" in lines["duan-slope"]
+    assert "lowest but oracle: tied within the resolution floor" in lines["duan-slope"]
+    assert "within 1.5x oracle: NO" in lines["noise-vibration"]

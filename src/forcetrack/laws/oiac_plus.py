@@ -17,21 +17,25 @@ Identification: an extended Kalman filter, per period T_s (s), on
             m^2/s^5); k_e a random walk (``oiacp_q_k``, (N/m)^2/s):
               z = Phi z,  Phi = [[1, T, T^2/2, 0], [0, 1, T, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
               P = Phi P Phi^T + Q,  Q = q_j [[T^5/20, T^4/8, T^3/6], [., T^3/3, T^2/2], [., ., T]] (+) q_k T
-  measure:  F = k_e (X_a - X_e_told - d) + v,  v ~ N(0, r_f)  (``oiacp_r_f``, N^2)
-              H = [-k_e, 0, 0, X_a - X_e_told - d],  S = H P H^T + r_f,  K = P H^T / S
+  measure:  F = k_e (X_a - X_e_told - d) + v,  v ~ N(0, r)
+              r = max(``oiacp_r_f``, the variance of the readings before the first contact) (N^2):
+              the reading is the sensor's noise and vibration alone there (Welford's running
+              variance); q_j scales with r, so the tracker keeps its bandwidth
+              H = [-k_e, 0, 0, X_a - X_e_told - d],  S = H P H^T + r,  K = P H^T / S
               z = z + K (F - k_e (X_a - X_e_told - d)),  P = P - K S K^T
 
-  q_j = (2 pi f_s)^6 r_f T_s / K_e_nominal^2, f_s = ``oiacp_surface_bw`` (Hz): the surface tracker's
+  q_j = (2 pi f_s)^6 r T_s / K_e_nominal^2, f_s = ``oiacp_surface_bw`` (Hz): the surface tracker's
   steady state is then a 3rd-order Butterworth observer of bandwidth f_s (the position-measurement
-  noise is r_f / K_e^2). Why a bandwidth well below the contact loop's crossover k / B (about
+  noise is r / K_e^2). Why a bandwidth well below the contact loop's crossover k / B (about
   6 Hz at 5000 N/m and B = 141 N s/m): the tracker's surface is x_e = X_a - F / k low-passed at f_s, so
   feeding its rate forward cancels the force loop's own low-pass on sensor noise up to about f_s
   (below f_s the force follows the noise almost one to one); above f_s the loop filters as the
-  oracle's does. The default 2 Hz is a third of that crossover. The 4x4 P is carried as ten scalars (scalar arithmetic, batches
-  elementwise). Prior: z_0 = [0, 0, 0, K_e_nominal] (the told surface is right), P_0 =
+  oracle's does. The default 2 Hz is a third of that crossover. The 4x4 P is carried as ten
+  scalars (scalar arithmetic, batches elementwise). Prior: z_0 = [0, 0, 0, K_e_nominal] (the told surface is right), P_0 =
   diag((0.02 m)^2, (0.05 m/s)^2, (0.5 m/s^2)^2, K_e_nominal^2). Out of contact (F <= ``oiacp_f_min``)
-  z and P are frozen: a force of zero carries no information. k_hat = clip(k_e, K_e_nominal/20,
-  20 K_e_nominal) (guards k_hat <= 0).
+  z is held (a force of zero carries no information, and extrapolating the surface's rates unseen
+  runs away) while P is predicted (the surface may move unseen: the filter re-learns at
+  re-contact). k_hat = clip(k_e, K_e_nominal/20, 20 K_e_nominal) (guards k_hat <= 0).
 
 Reference (what the admittance tracks), with tau = ``oiacp_lag`` (s) the servo lag + transport
 delay the loop has (the stability analysis reports it; 0 = ideal servo):
@@ -51,13 +55,17 @@ Damping scheduled on the stiffness estimate (rule):
     B = clip( max( 2 zeta sqrt(M_r (K_r + k_hat)),  k_hat tau / PHI_LAG ),  B_min, B_max )
 
   2 zeta sqrt(M_r (K_r + k)) keeps the contact loop M_r s^2 + B s + (K_r + k) at damping ratio
-  zeta (``oiacp_zeta``; default 1, critical) as the stiffness changes; k tau / PHI_LAG keeps the force-loop crossover
+  zeta (``oiacp_zeta``; default 1, critical) as the stiffness changes; k tau / PHI_LAG keeps the
+  force-loop crossover
   omega_c ~ k / B below PHI_LAG / tau (PHI_LAG = 0.5 rad: at most ~29 deg of phase lost to the
   lag/delay), the minimum damping that the discrete loop analysis (``forcetrack stability``) needs
   with a servo lag; B_min, B_max = ``oiacp_B_min``, ``oiacp_B_max`` (N s/m).
 
 Admittance (Eq. 14 with the scheduled B) plus Jung's integral of the force error, which removes
-what the feed-forward leaves (estimation lag and bias), in contact only, semi-implicit Euler:
+what the feed-forward leaves (estimation lag and bias), semi-implicit Euler. The integral runs in
+contact and only while tracking, |F_d - F| <= 0.1 F_d (conditional integration: an impact's or a
+bounce's large errors would wind it up, and it unwinds with its time constant tau_i); it is set by a
+time constant so that it acts the same at every sampling period:
 
     Phi_k   = Phi_(k-1) - (Ts / tau_i) (F_d - F)_(k-1) / B     (tau_i = ``oiacp_tau_i``, s)
     Xddot_t = Xddot_d + [ (F_d - F) - B (Xdot_t - Xdot_d + Phi) - K_r (X_t - X_d) ] / M_r
@@ -97,7 +105,8 @@ PARAMETERS = {
                   "forward prediction and damping floor k_hat lag / 0.5)", "ge": 0.0, "le": 1.0},
     "oiacp_q_k": {"default": 100.0, "unit": "(N/m)^2/s", "doc": "process noise of the stiffness random walk",
                   "ge": 0.0, "le": 1e14},
-    "oiacp_r_f": {"default": 0.25, "unit": "N^2", "doc": "variance of the force measurement",
+    "oiacp_r_f": {"default": 0.25, "unit": "N^2", "doc": "floor of the force-measurement variance (the "
+                  "filter uses the larger of this and the variance measured before the first contact)",
                   "gt": 0.0, "le": 1e6},
     "oiacp_f_min": {"default": 1.0, "unit": "N", "doc": "force above which the tool counts as in "
                     "contact (the estimator updates only then)", "ge": 0.0, "le": 1e4},
