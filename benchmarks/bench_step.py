@@ -1,6 +1,7 @@
 """One control step for one scenario (the real-time path): median and p99 in microseconds.
 
 Target (issue 2): one `oiac` step median <= 20 us; the real-time budget is 2000 us at 500 Hz.
+Every law of the benchmark is timed on floats too (issue 4: the slowest within 5x the fastest).
 Run: python benchmarks/bench_step.py
 """
 
@@ -10,7 +11,7 @@ import time
 
 import numpy as np
 
-from forcetrack.laws import Reference, admittance, oiac
+from forcetrack.laws import LAWS, Reference, admittance, get_law, oiac
 
 N = 20000
 
@@ -42,6 +43,17 @@ def main() -> None:
         sa = law.init(pa, np.zeros(1), ref)
         usa = _time(law.step, pa, sa, np.array([40.0]), ref)
         rows.append((name + " [array(1)]", np.median(usa), np.percentile(usa, 99)))
+    # every other law of the benchmark, floats, in contact (F = 40 N, X_a = 10 mm into the part)
+    for name in LAWS:
+        if name in ("admittance", "oiac"):
+            continue
+        law = get_law(name)
+        p = law.params(vals, 0.002)
+        s = law.init(p, 0.0, ref)
+        step = (lambda law: lambda p, s, F, ref: law.step(p, s, F, ref, 0.011))(law)
+        _time(step, p, s, 40.0, ref)
+        us = _time(step, p, s, 40.0, ref)
+        rows.append((name, np.median(us), np.percentile(us, 99)))
     base = rows[0][1]
     print(f"{'law':<38} {'median us':>10} {'p99 us':>8} {'x admittance':>13} {'% of 2 ms':>10}")
     for name, med, p99 in rows:
