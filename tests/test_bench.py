@@ -42,6 +42,7 @@ def test_quick_bench_cli_json_and_report(tmp_path, capsys):
         assert {"scenario", "law", "force_error_rms", "force_error_max", "contact_loss_fraction"} <= set(r)
     text = md.read_text()
     assert "Table 2" in text and "Duan et al. 2018" in text and "scenario-steps per second" in text
+    assert "Stiffness identified" in text and "| `polishing-10N` | 8500 |" in text
     sps = data["steps_per_second"]
     assert set(sps) == set(LAWS) and min(sps.values()) > 0
     # the oracle is the floor where the surface is told wrongly and nothing else is wrong

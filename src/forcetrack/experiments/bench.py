@@ -412,6 +412,19 @@ def write_benchmarks_md(res: BenchResult, path: str | Path, command: str) -> Pat
             "| scenario | " + " | ".join(f"`{l}`" for l in laws) + " |", "|---|" + "---|" * len(laws)]
     for s in scen:
         out.append(f"| `{s}` | " + " | ".join(_fmt(res.metric(s, l, "force_error_max")) for l in laws) + " |")
+    ident = [law for law in laws if any(r["law"] == law and r.get("stiffness_estimate") is not None
+                                        for r in res.results)]
+    if ident:
+        out += ["", "## Stiffness identified at the end of the run (N/m)", "",
+                "The true value is the contact's secant stiffness F_d / penetration at the end of the run "
+                "(the set K_e for a spring; for Hunt-Crossley its tangent is n times the secant). The force "
+                "and position of steady tracking cannot tell the stiffness from the surface's place (one "
+                "equation, two unknowns): what an estimator knows comes from transients.", "",
+                "| scenario | true | " + " | ".join(f"`{l}`" for l in ident) + " |", "|---|---|" + "---|" * len(ident)]
+        for s_ in scen:
+            true = _true_stiffness(cat[s_], res, next(x for x in res.results if x["scenario"] == s_))
+            out.append(f"| `{s_}` | {_fmt(true, 5)} | " + " | ".join(
+                _fmt(res.metric(s_, l, "stiffness_estimate"), 5) for l in ident) + " |")
     out += ["", "## Overshoot at first contact (N) / settling time (s)", "",
             "| scenario | " + " | ".join(f"`{l}`" for l in laws) + " |", "|---|" + "---|" * len(laws)]
     for s in scen:
@@ -444,6 +457,19 @@ def write_benchmarks_md(res: BenchResult, path: str | Path, command: str) -> Pat
     p = Path(path)
     p.write_text("\n".join(out) + "\n", encoding="utf-8")
     return p
+
+
+def _true_stiffness(bs: BenchScenario, res: BenchResult, row: Mapping[str, Any]) -> float | None:
+    """The secant stiffness F_d / penetration (N/m) of a catalog scenario at the end of its run."""
+    from ..plants.contact import static_penetration
+    from ..run import make_plant
+
+    if res.plant != "axis":
+        return row.get("K_e")
+    sc = bench_scenario(bs, "oracle", {}, 4.0 if res.quick else None)
+    e = sc.environment
+    K_end = float(np.ravel(make_plant(sc, {}, (1,)).stiffness(sc.run.duration - sc.run.Ts))[0])
+    return float(sc.controller.F_d / static_penetration(e.contact, sc.controller.F_d, K_end, e.exponent))
 
 
 def write_json(res: BenchResult, path: str | Path) -> Path:
@@ -520,9 +546,10 @@ def _section6_markdown(res: BenchResult, quick: bool) -> str:
     lost = [r for r in rows if (r["contact_loss_fraction"] or 0) > 0]
     if lost:
         lines += ["", "Contact is lost by " + ", ".join(f"`{r['law']}` (B_r {_fmt(r['tuned'].get('B_r', 40.0))})" for r in lost)
-                  + ": with an 8 ms servo lag the loop at B_r = 40 N s/m and K_e = 8500 N/m is unstable, as "
-                  "`forcetrack stability` reports for this setting; the laws whose tuning chose a higher damping "
-                  "(or that schedule it) hold the force. Only one of the tuning set's six scenarios has a servo lag "
-                  "(5 ms), which is why some laws were tuned to B_r = 40."]
+                  + ": with an 8 ms servo lag the admittance loop at K_e = 8500 N/m needs B_r above 42 N s/m "
+                  "(`forcetrack stability` on this setting: B_r = 20 and 40 unstable, 80 and 160 stable); the laws "
+                  "whose tuning chose a higher damping (or that schedule it) hold the force. Only one of the tuning "
+                  f"set's {len(TUNING_SET)} scenarios has a servo lag (5 ms), which is why some laws were tuned to "
+                  "B_r = 20 or 40."]
     lines += ["", "The whole benchmark (all scenarios, all laws, the published figures beside) is in BENCHMARKS.md."]
     return "\n".join(lines)
