@@ -270,3 +270,15 @@ def test_arm_log_survives_a_killed_run(tmp_path):
     assert len(data["t"]) >= 500
     assert np.allclose(np.diff(data["t"]), 0.002)
     assert data["q"].shape[1] == 6 and np.all(np.isfinite(data["F_true"]))
+
+
+@pytest.mark.parametrize("law", sorted(ft.laws.LAWS))
+def test_every_law_runs_on_the_arm(law):
+    """Every law of the benchmark, by name in controller.law, on the UR5e (the curved part, the
+    benchmark's tuned parameters): it makes contact and tracks with finite metrics."""
+    from forcetrack.experiments import bench as B
+
+    bs = next(b for b in B.CATALOG if b.name == "paper-curved")
+    r = ft.simulate(B.arm_scenario(bs, law, B.load_tuned().get(law, {}), 2.0))
+    assert r.metrics["first_contact_time"] is not None
+    assert np.isfinite(r.metrics["force_error_rms"]) and r.metrics["real_time_factor"] > 0
