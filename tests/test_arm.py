@@ -279,6 +279,6 @@ def test_every_law_runs_on_the_arm(law):
     from forcetrack.experiments import bench as B
 
     bs = next(b for b in B.CATALOG if b.name == "paper-curved")
-    r = ft.simulate(B.arm_scenario(bs, law, B.load_tuned().get(law, {}), 2.0))
+    r = ft.simulate(B.arm_scenario(bs, law, B.load_tuned("ur5e").get(law, {}), 2.0))
     assert r.metrics["first_contact_time"] is not None
     assert np.isfinite(r.metrics["force_error_rms"]) and r.metrics["real_time_factor"] > 0

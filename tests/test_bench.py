@@ -28,8 +28,18 @@ def test_tuning_is_reproducible_and_picks_the_lowest_cost():
 
 
 def test_committed_tuning_covers_every_law():
-    tuned = B.load_tuned()
-    assert set(LAWS) <= set(tuned), set(LAWS) - set(tuned)
+    for plant in ("axis", "ur5e"):
+        tuned = B.load_tuned(plant)
+        assert set(LAWS) <= set(tuned), (plant, set(LAWS) - set(tuned))
+
+
+def test_arm_tuning_set_is_not_the_arm_benchmark_and_is_reproducible():
+    arm_bench = [(b.arm_base, dict(b.arm)) for b in B.CATALOG if b.arm is not None]
+    assert all((t.arm_base, dict(t.arm)) not in arm_bench for t in B.ARM_TUNING_SET)
+    assert not {t.name for t in B.ARM_TUNING_SET} & {b.name for b in B.CATALOG}
+    a = B.tune(["oracle"], duration=1.5, plant="ur5e")
+    assert a == B.tune(["oracle"], duration=1.5, plant="ur5e")
+    assert a["oracle"]["B_r"] in B.B_R_GRID and np.isfinite(a["oracle"]["cost"])
 
 
 def test_quick_bench_cli_json_and_report(tmp_path, capsys):

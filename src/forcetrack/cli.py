@@ -213,7 +213,8 @@ def reproduce(study: str, out_dir: str | None, reproduction_path: str) -> None:
 @_json_option
 @click.option("--out", "md_path", type=click.Path(dir_okay=False), default=None,
               help="The Markdown report to regenerate [default: BENCHMARKS.md; BENCHMARKS-ur5e.md for the arm].")
-@click.option("--tune", is_flag=True, help="Re-tune every law on the tuning set first (writes data/tuned.toml).")
+@click.option("--tune", is_flag=True, help="Re-tune every law on the plant's tuning set first (writes "
+              "data/tuned.toml; data/tuned-ur5e.toml for the arm).")
 def bench(plant: str, quick: bool, json_path: str | None, md_path: str | None, tune: bool) -> None:
     """Every law on the benchmark catalog, in the same runs: metrics, Table 2, BENCHMARKS.md."""
     from importlib import resources
@@ -221,9 +222,9 @@ def bench(plant: str, quick: bool, json_path: str | None, md_path: str | None, t
     from .experiments import bench as B
 
     if tune:
-        tuned = B.tune(progress=_Progress("tune"))
-        with resources.as_file(resources.files("forcetrack") / "data" / B.TUNED_FILE) as p:
-            click.echo(f"wrote {B.write_tuned(tuned, p)}", err=True)
+        tuned = B.tune(progress=_Progress("tune"), plant=plant)
+        with resources.as_file(resources.files("forcetrack") / "data" / B.TUNED_FILES[plant]) as p:
+            click.echo(f"wrote {B.write_tuned(tuned, p, plant)}", err=True)
     res = B.run_bench(plant, quick=quick, progress=_Progress("bench"))
     md_path = md_path or ("BENCHMARKS.md" if plant == "axis" else f"BENCHMARKS-{plant}.md")
     cmd = "forcetrack bench" + (f" --plant {plant}" if plant != "axis" else "") + (" --quick" if quick else "")

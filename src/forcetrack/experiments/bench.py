@@ -1,22 +1,26 @@
 """The benchmark: every force-tracking law on one catalog of scenarios, in the same runs.
 
 ``run_bench(plant="axis", quick=False)`` runs ``CATALOG`` x ``LAWS`` with each law's tuned parameters
-(``data/tuned.toml``, made by ``tune()`` on ``TUNING_SET``, which shares no scenario with the
-catalog) and writes BENCHMARKS.md; ``forcetrack bench`` is the command.
+and writes BENCHMARKS.md (BENCHMARKS-ur5e.md for ``plant="ur5e"``); ``forcetrack bench`` is the
+command. Each plant has its own tuning: ``data/tuned.toml`` made by ``tune()`` on ``TUNING_SET`` (the
+1-D axis), ``data/tuned-ur5e.toml`` made by ``tune(plant="ur5e")`` on ``ARM_TUNING_SET`` (the UR5e);
+neither set shares a scenario with the catalog.
 
 Fair tuning (``tune``): for each law the same procedure. The grid is B_r in ``B_R_GRID`` times, for
-each of the law's own numeric [controller] keys (at most ``MAX_LAW_KNOBS``, in declaration order), its
-default x (0.3, 1, 3) clipped to the key's bounds (points a law refuses are left out). Every grid point runs on every tuning scenario as
-one batch (``simulate_batch`` with common random numbers: every grid point sees the same sensor-noise
-realisation, so points are compared on equal terms); the cost of a point is the mean over the tuning scenarios of
-force_error_rms + 0.05 force_overshoot + 50 contact_loss_fraction (N; NaN counts as infinite); the
-lowest cost wins. The tuned values and the command that produced them are committed. Besides the
-tuned keys a law may take what a user knows of the robot (``law_knowledge``: ``oiac-plus`` is told the
-servo lag + delay), the same in tuning and benchmark.
+each of the law's own numeric [controller] keys (at most ``MAX_LAW_KNOBS``, in declaration order),
+its default x (0.3, 1, 3) clipped to the key's bounds (points a law refuses are left out). On the
+axis every grid point runs on every tuning scenario as one batch (``simulate_batch`` with common
+random numbers: every grid point sees the same sensor-noise realisation, so points are compared on
+equal terms); on the arm each point is one run with the scenario's seed (again the same
+realisation). The cost of a point is the mean over the tuning scenarios of force_error_rms + 0.05
+force_overshoot + 50 contact_loss_fraction (N; NaN counts as infinite); the lowest cost wins. The
+tuned values and the command that produced them are committed. Besides the tuned keys a law may
+take what a user knows of the robot (``law_knowledge``: ``oiac-plus`` is told the axis' servo lag +
+delay), the same in tuning and benchmark.
 
 The benchmark runs a scenario whose sensor is random (noise, gain error) over ``NOISE_REPEATS``
-realisations, the same ones for every law, and reports the means: one realisation moves a noisy RMS by
-about 10 %, too much to rank laws on.
+realisations on the axis, the same ones for every law, and reports the means: one realisation moves
+a noisy RMS by about 10 %, too much to rank laws on. (The arm runs one realisation per scenario.)
 """
 
 from __future__ import annotations
@@ -42,6 +46,9 @@ MAX_LAW_KNOBS = 2
 KNOB_FACTORS = (0.3, 1.0, 3.0)
 TUNED_FILE = "tuned.toml"
 COMMAND = "forcetrack bench --tune"
+#: the tuned parameters of each plant's benchmark, and the command that writes them
+TUNED_FILES = {"axis": TUNED_FILE, "ur5e": "tuned-ur5e.toml"}
+COMMANDS = {"axis": COMMAND, "ur5e": "forcetrack bench --plant ur5e --tune"}
 
 
 @dataclass(frozen=True)
@@ -55,6 +62,7 @@ class BenchScenario:
     told_wrong: bool = False  # the controller is told the surface wrongly or not at all
     arm: Mapping[str, Any] | None = None  # overrides on the UR5e example, if it runs on the arm
     axis: bool = True  # whether it runs on the 1-D axis (friction needs the arm's tangential motion)
+    arm_base: str = "paper-ur5e-curved.toml"  # the arm scenario the ``arm`` overrides apply to
 
 
 def _axis_base() -> dict[str, Any]:
@@ -148,6 +156,18 @@ TUNING_SET: tuple[BenchScenario, ...] = (
 )
 
 
+#: The arm's tuning set (``forcetrack bench --plant ur5e --tune``): the UR5e on work the arm benchmark
+#: does not run, one of each kind of its scenarios (told right, told off, told flat on a moving surface):
+#: the curved part's other centreline told 3 mm off at 15 N; the freeform part told right, and told flat.
+ARM_TUNING_SET: tuple[BenchScenario, ...] = (
+    BenchScenario("t-arm-vertical-offset", "", {}, arm={"path.kind": "vertical", "controller.F_d": 15.0,
+                                                        "workpiece.reference_offset": 0.003}),
+    BenchScenario("t-arm-complex", "", {}, arm={"path.kind": "horizontal"}, arm_base="paper-ur5e-complex.toml"),
+    BenchScenario("t-arm-complex-told-flat", "", {}, arm={"path.kind": "horizontal", "workpiece.reference": "flat"},
+                  arm_base="paper-ur5e-complex.toml"),
+)
+
+
 #: Settings a law keeps on every scenario (not tuned): the paper's own method runs with its Case II
 #: robot stiffness; every other law with the base K_r = 0 (pure force tracking, baselines.md).
 LAW_FIXED: dict[str, dict[str, Any]] = {"oiac": {"K_r": 0.6}}
@@ -184,7 +204,7 @@ def arm_scenario(bs: BenchScenario, law: str, params: Mapping[str, Any], duratio
     fixed = LAW_FIXED.get(law, {})
     ov = {"controller.law": law, **{f"controller.{k}": v for k, v in {**fixed, **params}.items()},
           **(bs.arm or {}), "run.duration": duration}
-    return default_scenario("paper-ur5e-curved.toml").with_overrides(ov).model_copy(update={"name": bs.name})
+    return default_scenario(bs.arm_base).with_overrides(ov).model_copy(update={"name": bs.name})
 
 
 # ----------------------------------------------------------------------------------------------
@@ -208,42 +228,55 @@ def _grid(law: str) -> list[dict[str, Any]]:
     return [dict(zip([k for k, _ in knobs], combo)) for combo in itertools.product(*[v for _, v in knobs])]
 
 
-def _accepts(law: str, ts: BenchScenario, params: Mapping[str, Any]) -> bool:
+def _accepts(law: str, ts: BenchScenario, params: Mapping[str, Any], plant: str = "axis") -> bool:
     """Whether the law accepts these parameters on this scenario (grid points it refuses are left out)."""
     from ..errors import ScenarioError
     from ..laws import get_law
 
     try:
-        sc = bench_scenario(ts, law, params, 1.0)
+        sc = bench_scenario(ts, law, params, 1.0) if plant == "axis" else arm_scenario(ts, law, params, 1.0)
         get_law(law).params(sc.controller.model_dump(), sc.run.Ts)
         return True
     except (ScenarioError, ValueError):
         return False
 
 
-def tune(laws: Sequence[str] | None = None, duration: float = 6.0,
-         progress: Callable[[float, str], None] | None = None) -> dict[str, dict[str, Any]]:
-    """Tune every law on ``TUNING_SET`` (see the module doc); returns law -> {key: value, "cost": N}."""
+def _cost(m: Mapping[str, Any]) -> Any:
+    """force_error_rms + 0.05 force_overshoot + 50 contact_loss_fraction (N), NaN counting as infinite."""
+    c = np.asarray(m["force_error_rms"], dtype=float) + 0.05 * np.asarray(m["force_overshoot"], dtype=float) \
+        + 50.0 * np.asarray(m["contact_loss_fraction"], dtype=float)
+    return np.where(np.isfinite(c), c, np.inf)
+
+
+def tune(laws: Sequence[str] | None = None, duration: float | None = None,
+         progress: Callable[[float, str], None] | None = None, plant: str = "axis") -> dict[str, dict[str, Any]]:
+    """Tune every law on the plant's tuning set (``TUNING_SET``, 6 s runs, as one batch per scenario;
+    or ``ARM_TUNING_SET``, 4 s runs of the UR5e one by one; see the module doc); returns law ->
+    {key: value, "cost": N}."""
     laws = list(laws or LAWS)
+    tset = TUNING_SET if plant == "axis" else ARM_TUNING_SET
+    duration = duration or (6.0 if plant == "axis" else 4.0)
     out: dict[str, dict[str, Any]] = {}
     for i, law in enumerate(laws):
-        grid = [g for g in _grid(law) if all(_accepts(law, ts, g) for ts in TUNING_SET)]
+        grid = [g for g in _grid(law) if all(_accepts(law, ts, g, plant) for ts in tset)]
         cost = np.zeros(len(grid))
-        for ts in TUNING_SET:
-            sc = bench_scenario(ts, law, {}, duration)
-            ov = {f"controller.{k}": [g[k] for g in grid] for k in grid[0]}
-            m = simulate_batch(sc, ov, common_noise=True).metrics
-            c = m["force_error_rms"] + 0.05 * m["force_overshoot"] + 50.0 * m["contact_loss_fraction"]
-            cost += np.where(np.isfinite(c), c, np.inf)
+        for ts in tset:
+            if plant == "axis":
+                sc = bench_scenario(ts, law, {}, duration)
+                ov = {f"controller.{k}": [g[k] for g in grid] for k in grid[0]}
+                cost += _cost(simulate_batch(sc, ov, common_noise=True).metrics)
+            else:  # the same seed for every point: the same sensor-noise realisation
+                cost += np.array([_cost(simulate(arm_scenario(ts, law, g, duration)).metrics) for g in grid])
         best = int(np.argmin(cost))
-        out[law] = {**grid[best], "cost": float(cost[best] / len(TUNING_SET))}
+        out[law] = {**grid[best], "cost": float(cost[best] / len(tset))}
         if progress:
             progress((i + 1) / len(laws), law)
     return out
 
 
-def write_tuned(tuned: Mapping[str, Mapping[str, Any]], path: str | Path) -> Path:
-    lines = [f"# Tuned by `{COMMAND}` (forcetrack.experiments.bench.tune): grid search on the tuning set,",
+def write_tuned(tuned: Mapping[str, Mapping[str, Any]], path: str | Path, plant: str = "axis") -> Path:
+    lines = [f"# Tuned by `{COMMANDS[plant]}` (forcetrack.experiments.bench.tune): grid search on the "
+             f"{'' if plant == 'axis' else 'arm '}tuning set,",
              "# never on the benchmark. cost: mean of rms + 0.05 overshoot + 50 contact loss over the set (N).", ""]
     for law, vals in tuned.items():
         lines.append(f'["{law}"]')
@@ -254,13 +287,20 @@ def write_tuned(tuned: Mapping[str, Mapping[str, Any]], path: str | Path) -> Pat
     return p
 
 
-def load_tuned() -> dict[str, dict[str, Any]]:
-    """The committed tuned parameters (law -> [controller] keys), without the cost."""
-    with resources.as_file(resources.files("forcetrack") / "data" / TUNED_FILE) as p:
-        if not p.is_file():
-            return {}
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    return {law: {k: v for k, v in vals.items() if k != "cost"} for law, vals in data.items()}
+def load_tuned(plant: str = "axis") -> dict[str, dict[str, Any]]:
+    """The committed tuned parameters of a plant's benchmark (law -> [controller] keys), without the
+    cost; a law the plant's file lacks takes the axis values."""
+    def read(name: str) -> dict[str, dict[str, Any]]:
+        with resources.as_file(resources.files("forcetrack") / "data" / name) as p:
+            if not p.is_file():
+                return {}
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        return {law: {k: v for k, v in vals.items() if k != "cost"} for law, vals in data.items()}
+
+    out = read(TUNED_FILE)
+    if plant != "axis":
+        out.update(read(TUNED_FILES[plant]))
+    return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -303,7 +343,7 @@ def run_bench(plant: str = "axis", quick: bool = False, laws: Sequence[str] | No
               progress: Callable[[float, str], None] | None = None) -> BenchResult:
     """Run the catalog x laws; quick: 4 s runs (axis) / 3 s (arm) instead of the full durations."""
     laws = list(laws or LAWS)
-    tuned = load_tuned()
+    tuned = load_tuned(plant)
     res = BenchResult(plant, quick)
     t0 = time.perf_counter()
     catalog = [bs for bs in CATALOG if (bs.axis if plant == "axis" else bs.arm is not None)]
@@ -393,7 +433,8 @@ def write_benchmarks_md(res: BenchResult, path: str | Path, command: str) -> Pat
     out = [f"# Benchmarks ({res.plant} plant{', quick' if res.quick else ''})", "",
            f"Generated by `{command}` (`forcetrack.experiments.bench`); do not edit by hand. Every law "
            "ran on every scenario in the same runs, with the parameters tuned by "
-           f"`{COMMAND}` on a separate tuning set (`src/forcetrack/data/{TUNED_FILE}`). Metrics are on the "
+           f"`{COMMANDS.get(res.plant, COMMAND)}` on a separate tuning set "
+           f"(`src/forcetrack/data/{TUNED_FILES.get(res.plant, TUNED_FILE)}`). Metrics are on the "
            "true contact force over the steady-state window (README, Metrics).", "",
            "## Scenarios", "", "| scenario | what | told wrongly | published |", "|---|---|---|---|"]
     for s in scen:
