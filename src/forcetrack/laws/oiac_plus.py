@@ -252,12 +252,11 @@ def step(p: Params, s: State, F: Any, ref: Reference, X_a: Any = None) -> tuple[
     k = s.k
     # at the first contact, place the surface estimate where the force says it is
     # (x_hat_e = X_a - F / k_hat): the told surface may be centimetres off, and the filter's
-    # product k (X_a - x_e) is badly conditioned that far from the truth
-    # (and again at every contact onset, after a bounce or lift-off: the surface went on moving
-    # unseen, and the prediction may be far off)
+    # product k (X_a - x_e) is badly conditioned that far from the truth (only then: re-anchoring at
+    # every re-contact forgets the surface's rate, and a receding surface then keeps the tool bouncing)
     c = F > p.f_min
-    onset = _num.where(s.seen, False, c)
-    d = _num.where(onset, X_a - ref.X_e - F / k, d)
+    first = _num.where(s.seen, False, c)
+    d = _num.where(first, X_a - ref.X_e - F / k, d)
     delta = X_a - ref.X_e - d
     u = [-k * n[i][0] + delta * n[i][3] for i in range(4)]
     S = -k * u[0] + delta * u[3] + r_f
