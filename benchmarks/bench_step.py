@@ -7,6 +7,7 @@ Run: python benchmarks/bench_step.py
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
@@ -50,7 +51,7 @@ def main() -> None:
         law = get_law(name)
         p = law.params(vals, 0.002)
         s = law.init(p, 0.0, ref)
-        step = (lambda law: lambda p, s, F, ref: law.step(p, s, F, ref, 0.011))(law)
+        step = functools.partial(law.step, X_a=0.011)
         _time(step, p, s, 40.0, ref)
         us = _time(step, p, s, 40.0, ref)
         rows.append((name, np.median(us), np.percentile(us, 99)))

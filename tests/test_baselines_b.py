@@ -247,6 +247,6 @@ def test_oiac_plus_keeps_contact_over_noise_realisations():
 
     bs = next(b for b in B.CATALOG if b.name == "polishing-10N")
     sc = B.bench_scenario(bs, "oiac-plus", B.load_tuned()["oiac-plus"], 4.0)
-    m = simulate_batch(sc, {"controller.F_d": [sc.controller.F_d] * 16}).metrics
+    m = simulate_batch(sc, members=16).metrics
     assert np.all(m["contact_loss_fraction"] == 0.0)
     assert np.all(m["force_error_rms"] < 0.1)

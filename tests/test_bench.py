@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from forcetrack.cli import main
 from forcetrack.experiments import bench as B
@@ -74,9 +75,8 @@ def test_common_random_numbers_in_batches():
 
     bs = next(b for b in B.CATALOG if b.name == "noise-vibration")
     sc = B.bench_scenario(bs, "admittance", {}, 1.0)
-    ov = {"controller.F_d": [sc.controller.F_d] * 3}
-    same = simulate_batch(sc, ov, common_noise=True).metrics["force_error_rms"]
-    own = simulate_batch(sc, ov).metrics["force_error_rms"]
+    same = simulate_batch(sc, members=3, common_noise=True).metrics["force_error_rms"]
+    own = simulate_batch(sc, members=3).metrics["force_error_rms"]
     single = simulate(sc).metrics["force_error_rms"]
     assert same[0] == same[1] == same[2]
     assert len(set(own.tolist())) == 3
@@ -110,3 +110,13 @@ def test_claims_use_the_resolution_floor():
     assert "within 1.5x oracle: yes" in lines["duan-slope"]
     assert "lowest but oracle: tied within the resolution floor" in lines["duan-slope"]
     assert "within 1.5x oracle: NO" in lines["noise-vibration"]
+
+
+def test_members_must_match_the_overrides():
+    from forcetrack.errors import ScenarioError
+    from forcetrack.run import simulate_batch
+
+    sc = B.bench_scenario(B.CATALOG[0], "admittance", {}, 0.1)
+    assert simulate_batch(sc, {"controller.F_d": [40.0, 50.0]}, members=2).size == 2
+    with pytest.raises(ScenarioError, match="members = 3"):
+        simulate_batch(sc, {"controller.F_d": [40.0, 50.0]}, members=3)

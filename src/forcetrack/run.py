@@ -123,13 +123,14 @@ def simulate(scenario: Scenario, *, trace: bool = False, log: str | Path | None 
 def simulate_batch(base: Scenario, overrides: Mapping[str, Sequence[Any]] | None = None, *,
                    trace: bool = False, log: str | Path | None = None,
                    progress: Callable[[float], None] | None = None,
-                   common_noise: bool = False) -> BatchResult:
+                   common_noise: bool = False, members: int | None = None) -> BatchResult:
     """Run ``base`` with numeric keys varied over a batch: ``{"controller.K_r": [0.6, 1, 1.6]}``
     (all lists the same length N; member i takes element i of each). Values are validated against
-    the schema like a scenario's. Each member draws its own sensor noise and gain error from the
-    run's seed, unless ``common_noise``: then all members share one draw (common random numbers,
-    for comparing designs on the same realisation). Memory grows with N only (metrics accumulate as the run goes),
-    unless ``trace`` asks for the full time series (n_steps x N per column)."""
+    the schema like a scenario's. ``members`` = N without overrides runs N copies of ``base`` (N noise
+    realisations). Each member draws its own sensor noise and gain error from the run's seed, unless
+    ``common_noise``: then all members share one draw (common random numbers, for comparing designs
+    on the same realisation). Memory grows with N only (metrics accumulate as the run goes), unless
+    ``trace`` asks for the full time series (n_steps x N per column)."""
     if base.robot.plant != "axis":
         raise ScenarioError(f"batch error: robot.plant = {base.robot.plant!r}: batches run on the 'axis' "
                             "plant; run arm scenarios one at a time with simulate()")
@@ -142,7 +143,9 @@ def simulate_batch(base: Scenario, overrides: Mapping[str, Sequence[Any]] | None
             raise ScenarioError(f"batch error: {key} cannot vary within a batch (it changes the "
                                 "computation's structure); run one batch per value")
         _validate_values(base, key, values)
-    n = sizes.pop() if sizes else 1
+    n = sizes.pop() if sizes else (members or 1)
+    if members is not None and members != n:
+        raise ScenarioError(f"batch error: members = {members} but the overrides have {n} values each")
     if log is not None and n != 1:
         raise ScenarioError("batch error: a CSV log is written for a single scenario only")
     t0 = time.perf_counter()
@@ -181,8 +184,10 @@ def _scalar(x: Any) -> Any:
     return float(x) if np.ndim(x) == 0 else x
 
 
-def make_plant(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...]) -> AxisPlant:
-    """The plant of a scenario (``robot.plant``), with batch overrides applied."""
+def make_plant(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...],
+               common_noise: bool = False) -> AxisPlant:
+    """The plant of a scenario (``robot.plant``), with batch overrides applied; ``common_noise``: one
+    noise draw for the whole batch."""
     s, e, r, z = (_values(base, ov, sec) for sec in ("surface", "environment", "robot", "sensor"))
     samples = read_samples(base.samples_path()) if "samples" in (s["profile"], s["reference_profile"]) else None
     return AxisPlant(base.run.Ts, _profile(s["profile"], s, samples, False), s["feed"], e["contact"],
@@ -190,7 +195,7 @@ def make_plant(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, .
                      r["start_gap"], Sensor(z["noise_std"], z["bias"], z["resolution"],
                                             z["vibration_amplitude"], z["vibration_frequency"], z["accuracy"]),
                      base.run.seed, shape, e["K_e_profile"], e["K_e_variation"], e["K_e_period"],
-                     base.run.duration)
+                     base.run.duration, common_noise)
 
 
 def told_profile(base: Scenario, ov: Mapping[str, np.ndarray] | None = None) -> Profile:
@@ -220,8 +225,7 @@ def _execute(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...
     law = get_law(c["law"])
     p = law_params(law, c, Ts)
     F_d, K_nom = c["F_d"], c["K_e_nominal"]
-    plant = make_plant(base, ov, shape)
-    plant.common_noise = common_noise
+    plant = make_plant(base, ov, shape, common_noise)
     truth = getattr(law, "USES_TRUTH", False)
     e = _values(base, ov, "environment")
     if truth:  # told the real surface, and its stiffness

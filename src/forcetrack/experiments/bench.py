@@ -358,7 +358,7 @@ def run_bench(plant: str = "axis", quick: bool = False, laws: Sequence[str] | No
                 sc = bench_scenario(bs, law, params, 4.0 if quick else None)
                 reps = noise_repeats(sc)
                 t1 = time.perf_counter()
-                b = simulate_batch(sc, {"controller.F_d": [sc.controller.F_d] * reps})
+                b = simulate_batch(sc, members=reps)
                 wall[law] += time.perf_counter() - t1
                 steps[law] += sc.n_steps * reps
                 m = {key: to_json_value(np.mean(v)) for key, v in b.metrics.items()}
@@ -453,6 +453,7 @@ def write_benchmarks_md(res: BenchResult, path: str | Path, command: str) -> Pat
             "| scenario | " + " | ".join(f"`{l}`" for l in laws) + " |", "|---|" + "---|" * len(laws)]
     for s in scen:
         out.append(f"| `{s}` | " + " | ".join(_fmt(res.metric(s, l, "force_error_max")) for l in laws) + " |")
+    q_res = max((r.get("resolution") or 0.0) for r in res.results)
     ident = [law for law in laws if any(r["law"] == law and r.get("stiffness_estimate") is not None
                                         for r in res.results)]
     if ident:
@@ -482,7 +483,8 @@ def write_benchmarks_md(res: BenchResult, path: str | Path, command: str) -> Pat
     out += ["", f"(true K_e here: {_fmt(next(x for x in res.results if x['scenario'] == t2)['K_e'], 4)} N/m)", "",
             "## `oiac-plus`: the claims, checked", "",
             "RMS below the resolution floor, resolution / sqrt(12) (the RMS of the reading's own "
-            "quantisation error: 5.8e-4 N at the 0.002 N default), cannot be told apart by the sensor; "
+            f"quantisation error: {_fmt(q_res / np.sqrt(12.0), 2)} N at this benchmark's {_fmt(q_res)} N), "
+            "cannot be told apart by the sensor; "
             "the ratios to the oracle are given raw and with both RMS raised to that floor, and the "
             "1.5x check uses the latter.", ""] + [f"- {c}" for c in claims(res)]
     out += ["", "## Speed", "", "| law | scenario-steps per second |", "|---|---|"]
@@ -586,11 +588,23 @@ def _section6_markdown(res: BenchResult, quick: bool) -> str:
                      "so the paper's 8500 and 9000 N/m cannot be its output." if oiac else "")]
     lost = [r for r in rows if (r["contact_loss_fraction"] or 0) > 0]
     if lost:
+        from ..analysis.stability import stability_report
+
+        bs = next(b for b in CATALOG if b.name == t2)
+        sc = bench_scenario(bs, "admittance", {})
+        rep = stability_report(sc)
+        stable = {b: stability_report(sc.with_overrides({"controller.B_r": b}))["stable"] for b in B_R_GRID}
+        lagged = [t.overrides["robot.servo_lag"] for t in TUNING_SET if t.overrides.get("robot.servo_lag")]
         lines += ["", "Contact is lost by " + ", ".join(f"`{r['law']}` (B_r {_fmt(r['tuned'].get('B_r', 40.0))})" for r in lost)
-                  + ": with an 8 ms servo lag the admittance loop at K_e = 8500 N/m needs B_r above 42 N s/m "
-                  "(`forcetrack stability` on this setting: B_r = 20 and 40 unstable, 80 and 160 stable); the laws "
-                  "whose tuning chose a higher damping (or that schedule it) hold the force. Only one of the tuning "
-                  f"set's {len(TUNING_SET)} scenarios has a servo lag (5 ms), which is why some laws were tuned to "
-                  "B_r = 20 or 40."]
+                  + f": with the {_fmt(1e3 * sc.robot.servo_lag)} ms servo lag the admittance loop at K_e = "
+                  f"{K_true:g} N/m needs B_r above {_fmt(rep['B_r_min'])} N s/m (`forcetrack stability` on this "
+                  f"setting: B_r = {', '.join(f'{b:g}' for b in B_R_GRID if not stable[b])} unstable, "
+                  f"{', '.join(f'{b:g}' for b in B_R_GRID if stable[b])} stable); the laws "
+                  "whose tuning chose a higher damping (or that schedule it) hold the force. "
+                  f"{len(lagged)} of the tuning set's {len(TUNING_SET)} scenarios "
+                  f"{'has' if len(lagged) == 1 else 'have'} a servo lag"
+                  + (f" ({', '.join(f'{1e3 * v:g}' for v in lagged)} ms)" if lagged else "")
+                  + ", which is why some laws were tuned to B_r = "
+                  + " or ".join(sorted({_fmt(r['tuned'].get('B_r', 40.0)) for r in lost}, key=float)) + "."]
     lines += ["", "The whole benchmark (all scenarios, all laws, the published figures beside) is in BENCHMARKS.md."]
     return "\n".join(lines)

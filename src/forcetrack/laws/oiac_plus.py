@@ -135,7 +135,7 @@ class Params(NamedTuple):
     B_min: Any
     B_max: Any
     lag: Any
-    q_j: Any  # m^2/s^5
+    q_jr: Any  # m^2/s^5 per N^2: the jerk density per unit measurement variance, q_j = q_jr r
     q_k: Any
     r_f: Any
     f_min: Any
@@ -168,7 +168,7 @@ def params(values: Mapping[str, Any], Ts: float) -> Params:
     g = lambda k: values.get(k, PARAMETERS[k]["default"])  # noqa: E731
     return Params(values["M_r"], values["B_r"], values["K_r"], values["F_d"], values["K_e_nominal"],
                   g("oiacp_zeta"), g("oiacp_B_min"), g("oiacp_B_max"), g("oiacp_lag"),
-                  jerk_density(g("oiacp_surface_bw"), g("oiacp_r_f"), Ts, values["K_e_nominal"]),
+                  jerk_density(g("oiacp_surface_bw"), 1.0, Ts, values["K_e_nominal"]),
                   g("oiacp_q_k"), g("oiacp_r_f"), g("oiacp_f_min"), Ts,
                   _integral_gain(g("oiacp_tau_i"), Ts))
 
@@ -248,7 +248,7 @@ def step(p: Params, s: State, F: Any, ref: Reference, X_a: Any = None) -> tuple[
     f_mean = s.f_mean + pre * dm / _num.maximum(nf, 1.0)
     f_m2 = s.f_m2 + pre * dm * (F - f_mean)
     r_f = _num.where(nf >= 2.0, _num.maximum(p.r_f, f_m2 / _num.maximum(nf - 1.0, 1.0)), p.r_f + 0.0 * F)
-    d, v, a, n = _predict(p, s, p.q_j * (r_f / p.r_f))
+    d, v, a, n = _predict(p, s, p.q_jr * r_f)
     k = s.k
     # at the first contact, place the surface estimate where the force says it is
     # (x_hat_e = X_a - F / k_hat): the told surface may be centimetres off, and the filter's
