@@ -14,7 +14,7 @@ import numpy as np
 
 import forcetrack as ft
 from forcetrack.laws import Reference, get_law
-from forcetrack.plants.arm import ArmPlant
+from forcetrack.runtime.arm_axis import ArmPlant
 from forcetrack.plants.ik import ik_step
 
 

@@ -9,7 +9,7 @@ import pytest
 
 import forcetrack as ft
 from forcetrack.cli import main
-from forcetrack.plants.arm import ArmPlant
+from forcetrack.runtime.arm_axis import ArmPlant
 from forcetrack.scenario import load_scenario, scenario_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,7 +8,6 @@ import pytest
 from forcetrack.analysis import uncertainty as unc
 from forcetrack.experiments import bench as B
 from forcetrack.experiments import section4 as s4
-from forcetrack.experiments import section5 as s5
 from forcetrack.laws import LAWS, oiac
 from forcetrack.run import simulate_batch
 

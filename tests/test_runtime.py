@@ -207,3 +207,86 @@ def test_a_failing_hold_still_closes(capsys):
     simulate_arm(sc, backend=rec)
     assert rec.calls[-2:] == ["hold", "close"]
     assert "hold() failed: OSError: link down" in capsys.readouterr().err
+
+
+# --- the axis on the same loop ------------------------------------------------------------------
+
+def _axis(**ov):
+    return ft.load_scenario("paper-curved-case2", {"run.duration": 1.0, **ov})
+
+
+def test_the_axis_batch_runs_on_the_runtime_loop(monkeypatch):
+    """simulate_batch is the runtime loop with the axis backend and task: one call for the batch,
+    array state over its members."""
+    import forcetrack.run as run_mod
+    from forcetrack.backends.axis import AxisBackend
+    from forcetrack.backends.base import Backend
+    from forcetrack.task.axis import AxisTask
+
+    seen = []
+    real = run_mod.run_task
+
+    def spy(backend, task, ctl, **kw):
+        seen.append((backend, task, ctl.shape))
+        return real(backend, task, ctl, **kw)
+
+    monkeypatch.setattr(run_mod, "run_task", spy)
+    res = ft.simulate_batch(_axis(), {"controller.K_r": [0.3, 0.6, 1.2]})
+    assert len(seen) == 1
+    backend, task, shape = seen[0]
+    assert isinstance(backend, AxisBackend) and isinstance(backend, Backend) and isinstance(task, AxisTask)
+    assert shape == (3,) and res.metrics["force_error_rms"].shape == (3,)
+    # each member as a run of its own gives the same metrics, to the bit
+    for i, K_r in enumerate((0.3, 0.6, 1.2)):
+        one = ft.simulate(_axis(**{"controller.K_r": K_r}))
+        assert one.metrics["force_error_rms"] == float(res.metrics["force_error_rms"][i])
+
+
+def test_run_py_has_no_loop_of_its_own():
+    """The circle and the second loop are gone: run.py sets the axis up and calls runtime.loop."""
+    tree = ast.parse((SRC / "run.py").read_text(encoding="utf-8"))
+    fns = {n.name: n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+    loops = [n for n in ast.walk(fns["_execute"]) if isinstance(n, (ast.For, ast.While))]
+    assert not loops and "forcetrack.runtime.loop.run_task" in _imports(SRC / "run.py")
+
+
+def _nan_after(monkeypatch, k_bad):
+    from forcetrack.laws import oiac
+
+    real, n = oiac.step, {"k": 0}
+
+    def bad(p, s, F, ref, X_a=None):
+        n["k"] += 1
+        X, s = real(p, s, F, ref, X_a)
+        if n["k"] > k_bad:
+            X = np.where(np.arange(np.size(X)) == np.size(X) - 1, np.nan, X).reshape(np.shape(X))
+        return X, s
+
+    monkeypatch.setattr(oiac, "step", bad)
+
+
+def test_a_non_finite_axis_command_stops_the_batch_with_its_metrics_and_trace(monkeypatch, tmp_path):
+    _nan_after(monkeypatch, 100)
+    with pytest.raises(SafetyStop, match=r"X_t = nan m \(batch member 1\) at t = 0.2000 s is not finite") as info:
+        ft.simulate_batch(_axis(), {"controller.K_r": [0.6, 1.2]}, trace=True)
+    part = info.value.partial
+    assert part.safety["stopped"] and part.safety["t"] == pytest.approx(100 * 0.002)
+    assert part.trace.t.shape == (100, 2) and np.all(np.isfinite(part.trace.X_t))  # rows to the stop
+    assert np.all(np.isfinite(part.metrics["force_error_max"]))
+
+
+def test_the_cli_exits_3_on_an_axis_safety_stop_and_keeps_the_log(monkeypatch, tmp_path, capsys):
+    import json
+
+    from forcetrack.cli import main
+
+    _nan_after(monkeypatch, 100)
+    log, js = tmp_path / "axis.mcap", tmp_path / "axis.json"
+    code = main(["simulate", "paper-curved-case2", "--set", "run.duration=1.0", "--log", str(log),
+                 "--json", str(js)])
+    assert code == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("forcetrack: safety stop at t = 0.200 s") and "not finite" in err[-1]
+    doc = json.loads(js.read_text())
+    assert doc["safety"]["stopped"] is True and doc["safety"]["t"] == pytest.approx(0.2)
+    assert len(read_log(log)["t"]) == 100  # every period before the stop, written as it ran

@@ -21,7 +21,7 @@ from forcetrack.analysis.stability import (
 )
 from forcetrack.run import simulate, simulate_batch
 from conftest import contact_flat
-from forcetrack.scenario import load_scenario, scenario_from_dict
+from forcetrack.scenario import load_scenario
 
 Ts = 0.002  # s, the default control period
 

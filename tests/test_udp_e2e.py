@@ -12,7 +12,6 @@ import threading
 import time
 
 import numpy as np
-import pytest
 
 import forcetrack as ft
 from forcetrack.arm_run import simulate_arm

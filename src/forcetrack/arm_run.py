@@ -25,7 +25,7 @@ from .backends.mujoco_arm import MujocoArm
 from .errors import SafetyStop, ScenarioError
 from .io.results import ARM_COLUMNS, ARM_UNITS, RunResult, Trace
 from .backends.base import BackendError
-from .runtime.build import control_spec, make_part, make_task, mujoco_config
+from .runtime.build import control_spec, make_task, mujoco_config
 from .runtime.clocks import SimClock, StreamClock, WallClock
 from .runtime.loop import run_task
 from .task.polishing import PHASES

@@ -258,8 +258,14 @@ def _simulate_and_report(sc: Any, plot_path: str | Path | None, log_path: str | 
 
     if log_path is not None:
         Path(log_path).parent.mkdir(parents=True, exist_ok=True)
-    with _progress(sc.name) as progress:
-        res = _simulate(sc, trace=plot_path is not None, log=log_path, progress=progress)
+    stop = None
+    try:
+        with _progress(sc.name) as progress:
+            res = _simulate(sc, trace=plot_path is not None, log=log_path, progress=progress)
+    except SafetyStop as exc:  # report what was measured up to the stop, then exit 3
+        if exc.partial is None:
+            raise
+        res, stop = exc.partial, exc
     _print_metrics(sc.name, res.metrics)
     if plot_path:
         from .plots import plot_run
@@ -268,6 +274,8 @@ def _simulate_and_report(sc: Any, plot_path: str | Path | None, log_path: str | 
     if log_path:
         click.echo(f"wrote {log_path}", err=True)
     _write_json(json_path, command, res.to_dict())
+    if stop is not None:
+        raise stop
 
 
 @cli.command()

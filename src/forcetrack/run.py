@@ -1,14 +1,17 @@
-"""The loop: scenario -> law x plant -> metrics (+ trace, + log), for one scenario or a batch.
+"""Scenario runs: scenario -> law x plant -> metrics (+ trace, + log), for one scenario or a batch.
 
 ``simulate(scenario)`` runs one; ``simulate_batch(base, {"controller.K_r": [...], ...})`` runs many
 that differ in numeric keys, all at once as numpy arrays (one code path: the single run is a batch
-of one). Per control period k (t_k = k Ts):
+of one). Arm scenarios go to ``arm_run``. The axis runs on the one runtime loop
+(``runtime.loop.run_task``) with the axis backend (``backends.axis``) and task (``task.axis``); per
+control period k (t_k = k Ts):
 
 1. the plant's observation at t_k (position, force reading, true force);
 2. the force the law is given: the reading, low-passed if ``controller.filter_cutoff`` > 0;
 3. the reference from the surface the controller is told: X_e, X_d = X_e + F_d / K_e_nominal,
    Xdot_d, Xddot_d (``laws.base.Reference``);
-4. the law's step -> position command X_t, sent to the plant, which reaches t_{k+1}.
+4. the law's step -> position command X_t, checked (a non-finite command stops the batch: a
+   safety stop, exit 3 from the CLI), sent to the plant, which reaches t_{k+1}.
 
 Metrics accumulate every period; the full trace is kept only when asked.
 """
@@ -23,14 +26,17 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from . import signal
-from .analysis.metrics import METRIC_KEYS, MetricsAccumulator, to_json_value
-from .errors import ScenarioError
-from .laws import Reference, get_law, law_params
+from .analysis.metrics import METRIC_KEYS, to_json_value
+from .errors import SafetyStop, ScenarioError
+from .laws import get_law, law_params
 from .io.results import TRACE_COLUMNS, TRACE_UNITS, RunResult, Trace
 from .log import open_log
+from .backends.axis import AxisBackend
 from .plants import AxisPlant, Profile, Sensor, read_samples
 from .plants.contact import static_penetration
+from .runtime.loop import ControlSpec, run_task
 from .scenario import Scenario
+from .task.axis import AxisTask
 
 #: Keys a batch cannot vary: they change the structure of the computation, not just numbers.
 STRUCTURAL_KEYS = frozenset({
@@ -49,6 +55,8 @@ class BatchResult:
     trace: Trace | None = None
     wall_time: float = 0.0
     size: int = 1
+    #: a safety stop (the whole batch held): {"stopped": True, "reason": ..., "t": s}, else None
+    safety: dict[str, Any] | None = None
 
     def scenario(self, i: int) -> Scenario:
         """The full scenario of batch member i."""
@@ -71,7 +79,13 @@ def simulate(scenario: Scenario, *, trace: bool = False, log: str | Path | None 
         from .arm_run import simulate_arm
 
         return simulate_arm(scenario, trace=trace, log=log, progress=progress)
-    res = simulate_batch(scenario, {}, trace=trace, log=log, progress=progress)
+    try:
+        res = simulate_batch(scenario, {}, trace=trace, log=log, progress=progress)
+    except SafetyStop as exc:  # the partial run, with its stop, as a RunResult
+        batch = exc.partial
+        one = batch.member(0)
+        one.safety = batch.safety
+        raise SafetyStop(str(exc), partial=one) from None
     return res.member(0)
 
 
@@ -104,8 +118,12 @@ def simulate_batch(base: Scenario, overrides: Mapping[str, Sequence[Any]] | None
     if log is not None and n != 1:
         raise ScenarioError("batch error: a run log is written for a single scenario only")
     t0 = time.perf_counter()
-    metrics, tr = _execute(base, ov, (n,), trace, log, progress, common_noise)
-    return BatchResult(base, ov, metrics, tr, time.perf_counter() - t0, n)
+    metrics, tr, stop = _execute(base, ov, (n,), trace, log, progress, common_noise)
+    res = BatchResult(base, ov, metrics, tr, time.perf_counter() - t0, n)
+    if stop is not None:
+        res.safety = stop
+        raise SafetyStop(f"safety stop at t = {stop['t']:.3f} s: {stop['reason']}", partial=res)
+    return res
 
 
 def _validate_values(base: Scenario, key: str, values: np.ndarray) -> None:
@@ -135,10 +153,6 @@ def _profile(kind: str, s: dict[str, Any], samples: Any, told: bool) -> Profile:
                    samples if kind == "samples" else None)
 
 
-def _scalar(x: Any) -> Any:
-    return float(x) if np.ndim(x) == 0 else x
-
-
 def make_plant(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...],
                common_noise: bool = False) -> AxisPlant:
     """The plant of a scenario (``robot.plant``), with batch overrides applied; ``common_noise``: one
@@ -160,79 +174,62 @@ def told_profile(base: Scenario, ov: Mapping[str, np.ndarray] | None = None) -> 
     return _profile(s["reference_profile"], s, samples, True)
 
 
-def reference(told: Profile, t: float, feed: Any, penetration: Any) -> Reference:
-    """Fig. 2's reference at time t: the told surface and X_d = X_e + penetration (m), the
-    penetration being F_d / K_e_nominal (or, for a law told the truth, the true one at F_d)."""
-    X_e, Xdot, Xddot = told.along_path(t, feed)
-    X_e, Xdot, Xddot = _scalar(X_e), _scalar(Xdot), _scalar(Xddot)
-    return Reference(X_e, X_e + penetration, Xdot, Xddot)
+def axis_task(base: Scenario, ov: Mapping[str, np.ndarray], plant: AxisPlant) -> AxisTask:
+    """The 1-D task of a scenario: the told surface (the true one, and the true penetration at F_d,
+    for a law told the truth) and Fig. 2's reference along the feed."""
+    c, e = _values(base, ov, "controller"), _values(base, ov, "environment")
+    feed = _values(base, ov, "surface")["feed"]
+    if getattr(get_law(c["law"]), "USES_TRUTH", False):  # told the real surface, and its stiffness
+        return AxisTask(plant.surface, feed, static_penetration(e["contact"], c["F_d"], e["K_e"], e["exponent"]))
+    return AxisTask(told_profile(base, ov), feed, c["F_d"] / c["K_e_nominal"])
 
+
+class _TraceSink:
+    """The trace's columns, filled as the rows come (n_steps x batch per column)."""
+
+    def __init__(self, n_steps: int, shape: tuple[int, ...]) -> None:
+        self.cols = {k: np.empty((n_steps,) + shape) for k in TRACE_COLUMNS}
+        self.k = 0
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        k = self.k
+        for key, arr in self.cols.items():
+            arr[k] = row[key]
+        self.k = k + 1
 
 
 def _execute(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...],
              want_trace: bool, log_path: str | Path | None,
              progress: Callable[[float], None] | None,
-             common_noise: bool = False) -> tuple[dict[str, np.ndarray], Trace | None]:
-    Ts, n_steps = base.run.Ts, base.n_steps
+             common_noise: bool = False) -> tuple[dict[str, np.ndarray], Trace | None, dict[str, Any] | None]:
+    """The axis batch on the runtime loop (``runtime.loop.run_task``), on the sim clock: the metrics,
+    the trace (up to a stop) and the safety stop if one ended the run."""
+    Ts = base.run.Ts
     c = _values(base, ov, "controller")
-    feed = _values(base, ov, "surface")["feed"]
-    band = _values(base, ov, "run")["settling_band"]
     law = get_law(c["law"])
-    p = law_params(law, c, Ts)
-    F_d, K_nom = c["F_d"], c["K_e_nominal"]
     plant = make_plant(base, ov, shape, common_noise)
-    truth = getattr(law, "USES_TRUTH", False)
-    e = _values(base, ov, "environment")
-    if truth:  # told the real surface, and its stiffness
-        told = plant.surface
-        pen = static_penetration(e["contact"], F_d, e["K_e"], e["exponent"])
-    else:
-        told = told_profile(base, ov)
-        pen = F_d / K_nom
+    task = axis_task(base, ov, plant)
     z = _values(base, ov, "sensor")
-    filt = signal.force_filters(c["filter_cutoff"], c["notch_q"], z["vibration_frequency"], Ts)
-
-    obs = plant.reset()
-    ref = reference(told, 0.0, feed, pen)
-    state = law.init(p, obs.X_a, ref)
-    fstate = signal.chain_init(filt, obs.F)
-    acc = MetricsAccumulator(shape, F_d, Ts, base.steady_state_start, band)
-
-    cols: dict[str, np.ndarray] | None = None
-    if want_trace:
-        cols = {k: np.empty((n_steps,) + shape) for k in TRACE_COLUMNS}
+    ctl = ControlSpec(law, law_params(law, c, Ts), task.reference(0.0),
+                      signal.force_filters(c["filter_cutoff"], c["notch_q"], z["vibration_frequency"], Ts),
+                      c["F_d"], base.n_steps * Ts, base.steady_state_start,
+                      _values(base, ov, "run")["settling_band"], tare=False, shape=shape)
+    trace = _TraceSink(base.n_steps, shape) if want_trace else None
     log = (open_log(log_path, TRACE_COLUMNS, units=TRACE_UNITS, metadata={"scenario": base.to_dict()})
            if log_path is not None else None)
-    every = max(n_steps // 20, 1)
+    stop = None
     try:
-        for k in range(n_steps):
-            acc.update(obs.t, obs.F_true)
-            if filt.stages:
-                F_ctrl, fstate = signal.chain_step(filt, fstate, obs.F)
-            else:
-                F_ctrl = obs.F
-            X_t, state = law.step(p, state, F_ctrl, ref, obs.X_a)
-            if cols is not None or log is not None:
-                K = law.stiffness_estimate(state)
-                row = {"t": obs.t, "X_e": obs.X_e, "X_e_told": ref.X_e, "X_d": ref.X_d,
-                       "Xdot_d": ref.Xdot_d, "X_t": X_t, "X_a": obs.X_a, "F_true": obs.F_true,
-                       "F": obs.F, "F_ctrl": F_ctrl, "dF": state.dF,
-                       "K_star": np.nan if K is None else K}
-                if cols is not None:
-                    for key, arr in cols.items():
-                        arr[k] = row[key]
-                if log is not None:
-                    log.append(row)
-            obs = plant.step(X_t)
-            ref = reference(told, obs.t, feed, pen)
-            if progress is not None and (k + 1) % every == 0:
-                progress((k + 1) / n_steps)
+        out = run_task(AxisBackend(plant), task, ctl, sinks=[s for s in (trace, log) if s is not None],
+                       progress=progress)
+    except SafetyStop as exc:
+        out = exc.partial
+        stop = {"stopped": True, "reason": out.stopped, "t": out.t_end}
     finally:
         if log is not None:
             log.close()
-    metrics = acc.result(law.stiffness_estimate(state))
-    return metrics, (Trace(cols) if cols is not None else None)
+    tr = Trace({key: col[:trace.k] for key, col in trace.cols.items()}) if trace is not None else None
+    return out.raw, tr, stop
 
 
 __all__ = ["simulate", "simulate_batch", "RunResult", "BatchResult", "Trace", "TRACE_COLUMNS",
-           "STRUCTURAL_KEYS", "METRIC_KEYS", "make_plant", "told_profile", "reference"]
+           "STRUCTURAL_KEYS", "METRIC_KEYS", "make_plant", "told_profile", "axis_task"]

@@ -63,7 +63,7 @@ def servo_step_response(sc: Any = None, step: float = 1e-3, hold: float = 0.3,
     The polisher's vibration is switched off (the servo alone). ``fit_window`` (s): the part of the
     response the first-order-plus-delay model is fitted to (d = 0-5 periods, tau on a 0.1 ms grid).
     """
-    from ..plants.arm import ArmPlant
+    from ..runtime.arm_axis import ArmPlant
 
     sc = sc if sc is not None else _default_arm()
     sc = sc.with_overrides({"tool.vibration_1x": 0.0, "tool.vibration_2x": 0.0})

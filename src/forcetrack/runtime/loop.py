@@ -1,19 +1,25 @@
-"""The runtime loop: one control loop for every robot backend (the MuJoCo arm in-process, the UDP
-link to ``forcetrack serve``, a real UR, a replayed log).
+"""The runtime loop: one control loop for every backend (the 1-D axis, batched; the MuJoCo arm
+in-process; the UDP link to ``forcetrack serve``; a real UR; a replayed log).
 
 Per control period, in this order:
 
 1. **read**: the backend's state (time, TCP pose, joint positions, wrench; in simulation also the
    true contact force);
-2. **sense**: the force along the tool axis (``sensing.axial_force``), less the tare, through the
-   force filters (``signal``); the tool's position along the told normal (``task``);
+2. **sense**: the force the task reads from the state (``task.sense``: on an arm the force along the
+   tool axis, ``sensing.axial_force``), less the tare, through the force filters (``signal``); the
+   tool's position along the told normal (``task.along_normal``);
 3. **task**: the phase (settle and tare, guarded approach, dwell, path, retreat) and the
-   told-surface frame at the path time;
+   told-surface frame at the path time, and the reference (constant along the normal on an arm;
+   Fig. 2's, along the feed, on the axis: ``task.reference``);
 4. **law**: in the dwell and track phases, the law's step along the normal;
 5. **check**: the command is refused if it is not finite (the supervisor of the next issue adds
    its rules here); a refusal holds the robot and ends the run with :class:`SafetyStop`;
-6. **command**: the TCP pose target to the backend, which returns the next state;
+6. **command**: the target (``task.target``: a TCP pose on an arm, the position on the axis) to the
+   backend, which returns the next state;
 7. **sinks**: the row to the log (written as the run goes) and the trace.
+
+The axis runs the same loop with array state: every member of a batch at once (its task,
+``task.axis.AxisTask``, starts in the track phase, as the paper's Sects. 2-4 do).
 
 The metrics use the true contact force where the backend knows it (simulation), else the measured
 force less the tare (a robot: its states carry F_true = NaN).
@@ -36,12 +42,12 @@ import numpy as np
 
 from .. import signal
 from ..analysis.metrics import MetricsAccumulator, to_json_value
-from ..backends.base import Backend, PoseTarget, StreamEnded
+from ..backends.base import Backend, StreamEnded
 from ..errors import SafetyStop
 from ..io.results import ARM_COLUMNS as LOG_COLUMNS
 from ..io.results import ARM_UNITS as LOG_UNITS
 from ..laws import Reference
-from ..sensing import Tare, axial_force
+from ..sensing import Tare
 from ..task.polishing import PHASES, PolishingTask
 from .clocks import PeriodStats, SimClock, period_metrics
 
@@ -58,7 +64,8 @@ class ControlSpec:
     law: the law module; p: its Params; ref: the reference along the normal (X_e = 0 at the told
     surface, X_d = the penetration at F_d); filters: ``signal.force_filters(...)``; F_d: N.
     duration: s, the cap on the run's time; steady_from: s or None (None: the whole track phase);
-    settling_band: N; tare: zero the sensor at the end of the settle phase.
+    settling_band: N; tare: zero the sensor at the end of the settle phase. shape: the batch's
+    shape (the axis; () for one robot), F_d and the settings may be arrays of it.
     """
 
     law: Any
@@ -70,11 +77,13 @@ class ControlSpec:
     steady_from: float | None
     settling_band: float
     tare: bool = True
+    shape: tuple[int, ...] = ()
 
 
 @dataclass
 class LoopOutcome:
-    """What the loop measured: metrics (JSON-ready), the trace rows if asked, the stop if any."""
+    """What the loop measured: metrics (JSON-ready for one robot; arrays over a batch), the trace
+    rows if asked, the stop if any; ``raw``: the accumulator's metrics as arrays."""
 
     metrics: dict[str, Any]
     rows: list[dict[str, Any]] | None
@@ -82,12 +91,15 @@ class LoopOutcome:
     wall_time: float
     stopped: str | None = None
     link: dict[str, Any] = field(default_factory=dict)
+    raw: dict[str, Any] = field(default_factory=dict)
 
 
 _F64 = np.dtype(np.float64)
 
 
-def _finite(target: PoseTarget) -> bool:
+def _finite(target: Any) -> bool:
+    if type(target) is np.ndarray:  # the axis: a position per member
+        return bool(np.isfinite(target).all())
     p, q = target.pos, target.quat
     if type(p) is np.ndarray and type(q) is np.ndarray and p.dtype is _F64 and q.dtype is _F64:
         p, q = p.tolist(), q.tolist()  # the same floats, without a conversion per entry
@@ -96,6 +108,15 @@ def _finite(target: PoseTarget) -> bool:
         return isf(p[0] + p[1] + p[2] + q[0] + q[1] + q[2] + q[3]) or (
             isf(p[0]) and isf(p[1]) and isf(p[2]) and isf(q[0]) and isf(q[1]) and isf(q[2]) and isf(q[3]))
     return all(math.isfinite(float(v)) for v in (p[0], p[1], p[2], q[0], q[1], q[2], q[3]))
+
+
+def _show(X: Any) -> str:
+    """A command for a message: the value, or a batch's first non-finite entry and its index."""
+    if type(X) is np.ndarray and X.ndim:
+        bad = np.flatnonzero(~np.isfinite(X))
+        i = int(bad[0]) if bad.size else 0
+        return f"{float(X.flat[i])!r} m (batch member {i})"
+    return f"{float(X)!r} m"
 
 
 def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: Any = None,
@@ -118,7 +139,7 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
     v_app = times.approach_speed
     max_steps = int(round(ctl.duration / Ts))
     approach_limit = (times.start_gap + 0.03) / v_app
-    acc = MetricsAccumulator((), F_d, Ts, 0.0, ctl.settling_band)
+    acc = MetricsAccumulator(ctl.shape, F_d, Ts, 0.0, ctl.settling_band)
     rows: list[dict[str, Any]] | None = [] if keep_rows else None
     want_rows = keep_rows or bool(sinks)
     periods = PeriodStats()
@@ -127,8 +148,9 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
     every = max(max_steps // 50, 1)
 
     t_wall = time.perf_counter()
-    phase, t_phase, tau = SETTLE, 0.0, 0.0
-    X_cmd = -times.start_gap
+    phase, t_phase, tau = task.first_phase, 0.0, 0.0
+    ref_at = getattr(task, "reference", None)  # a reference that moves (the axis); else ctl.ref
+    X_cmd: Any = -times.start_gap
     state = law.init(p, X_cmd, ref)
     tare = Tare()
     zero = 0.0
@@ -146,18 +168,23 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
     use_tare = ctl.tare
     stages = bool(filt.stages)
     chain_step = signal.chain_step
-    along_normal, frame, target_of = task.along_normal, task.frame, task.target
+    along_normal, frame, target_of, sense = task.along_normal, task.frame, task.target, task.sense
     law_step, update = law.step, acc.update
     exchange = backend.exchange
+    shaped = ctl.shape != ()
     record_periods = type(clock) is not SimClock  # a sim clock's periods are all zeros: no metrics
     timed = record_periods or want_rows  # SimClock.wait() returns zeros and does nothing else
     try:
         st = backend.start()
-        fstate = signal.chain_init(filt, 0.0)
+        if ref_at is not None:
+            ref = ref_at(st.t)
+        X_cmd = task.start_command(st)
+        state = law.init(p, X_cmd, ref)
+        fstate = signal.chain_init(filt, sense(st))
         clock.start()
         while k < max_steps:
             pt, n = p_n
-            F_meas = axial_force(st.wrench, st.tcp_quat)
+            F_meas = sense(st)
             F_read = F_meas - zero
             if stages:
                 F_ctrl, fstate = chain_step(filt, fstate, F_read)
@@ -190,12 +217,14 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
                 if retreat_from - X_cmd >= retreat:
                     break
             if phase != RETREAT:
-                F_m = st.F_true if st.F_true == st.F_true else F_read  # a robot: the measured force
-                update(st.t, F_m, phase == TRACK and (steady_from is None or st.t >= steady_from))
+                F_m = st.F_true
+                if type(F_m) is not np.ndarray and F_m != F_m:  # a robot: the measured force
+                    F_m = F_read
+                update(st.t, F_m, phase == TRACK and (steady_from is None or st.t >= steady_from - 1e-12))
             p_n = frame(tau)
-            target = target_of(p_n[0], p_n[1], float(X_cmd))
+            target = target_of(p_n[0], p_n[1], X_cmd if shaped else float(X_cmd))
             if not _finite(target):
-                stopped = f"command: the law's command X_t = {float(X_cmd)!r} m at t = {st.t:.4f} s is not finite"
+                stopped = f"command: the law's command X_t = {_show(X_cmd)} at t = {st.t:.4f} s is not finite"
                 break
             if timed:
                 start, compute, late = clock.wait()
@@ -204,10 +233,11 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
             if want_rows:
                 K = law.stiffness_estimate(state)
                 row = {"t": st.t, "phase": float(phase), "tau": tau,
-                       "X_e": truth(pt, n) if truth is not None else math.nan, "X_d": ref.X_d,
+                       "X_e": truth(pt, n) if truth is not None else math.nan, "X_e_told": ref.X_e,
+                       "X_d": ref.X_d, "Xdot_d": ref.Xdot_d,
                        "X_t": X_cmd, "X_a": X_a, "F_true": st.F_true, "F": F_read, "F_ctrl": F_ctrl,
                        "dF": getattr(state, "dF", math.nan), "F_d": F_d,
-                       "K_star": math.nan if K is None else float(K), "q": st.q, "tcp_pos": st.tcp_pos,
+                       "K_star": math.nan if K is None else (K if shaped else float(K)), "q": st.q, "tcp_pos": st.tcp_pos,
                        "tcp_quat": st.tcp_quat, "wrench": st.wrench, "period_start": start,
                        "compute": compute, "late": late}
                 if rows is not None:
@@ -215,6 +245,8 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
                 for s in sinks:
                     s.append(row)
             st = exchange(target)
+            if ref_at is not None:
+                ref = ref_at(st.t)
             if on_period is not None:
                 on_period(backend, tau)
             t_phase += Ts
@@ -233,14 +265,15 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
                 print(f"forcetrack: warning: {what}() failed: {type(exc).__name__}: {exc}", file=sys.stderr)
     wall = time.perf_counter() - t_wall
     t_end = st.t if st is not None else 0.0
-    m = {key: to_json_value(v) for key, v in acc.result(law.stiffness_estimate(state)).items()}
+    raw = acc.result(law.stiffness_estimate(state))
+    m: dict[str, Any] = {key: to_json_value(v) for key, v in raw.items()} if not shaped else dict(raw)
     m["real_time_factor"] = t_end / wall if wall > 0 else None
     m.update(period_metrics(periods, Ts))
     link = backend.stats()
     for key in ("packets_lost", "latency_p99"):
         if key in link:
             m[key] = link[key]
-    out = LoopOutcome(m, rows, t_end, wall, stopped, link)
+    out = LoopOutcome(m, rows, t_end, wall, stopped, link, raw)
     if stopped is not None:
         raise SafetyStop(f"safety stop at t = {t_end:.3f} s: {stopped}", partial=out)
     return out

@@ -25,6 +25,7 @@ import numpy as np
 from ..backends.base import PoseTarget
 from ..paths import ToolPath
 from ..plants.parts import Part
+from ..sensing import axial_force
 
 __all__ = ["PHASES", "TaskTimes", "PolishingTask"]
 
@@ -76,6 +77,9 @@ def _cross(a: Any, b: Any) -> tuple[float, float, float]:
 
 class PolishingTask:
     """The told-surface frame along a path, and the settings of the phases (see the module doc)."""
+
+    #: the phase a run starts in
+    first_phase = PHASES.index("settle")
 
     def __init__(self, told: Part, offset: float, path: ToolPath, times: TaskTimes) -> None:
         self.told, self.offset, self.path, self.times = told, float(offset), path, times
@@ -147,6 +151,15 @@ class PolishingTask:
         """Where the tool starts: ``start_gap`` above the told surface at the path's start."""
         p, n = self.frame(0.0)
         return self.target(p, n, -self.times.start_gap)
+
+    @staticmethod
+    def sense(st: Any) -> float:
+        """The force along the tool axis (N) of a robot state (``sensing.axial_force``)."""
+        return axial_force(st.wrench, st.tcp_quat)
+
+    def start_command(self, st: Any) -> float:
+        """The command along the normal the run starts from: ``start_gap`` above the told surface."""
+        return -self.times.start_gap
 
     @staticmethod
     def along_normal(tcp: Any, p: Any, n: Any) -> float:

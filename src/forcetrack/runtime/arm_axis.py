@@ -1,4 +1,5 @@
-"""The simulated arm seen along the told normal: a 1-D view of the MuJoCo backend and the task.
+"""The simulated arm seen along the told normal: a 1-D view of the MuJoCo backend and the task
+(it reads a scenario, so it lives here, above the backends and the task it joins).
 
 ``ArmPlant(sc).step(X_cmd, tau)`` commands X_cmd (m, along the told surface's normal at path time
 tau, positive into the part) and observes the tool's position and force along that normal: what
@@ -15,17 +16,11 @@ from typing import Any
 from ..backends.base import BackendError
 from ..backends.mujoco_arm import JOINT_SPEED, MujocoArm
 from ..errors import ScenarioError
+from ..plants.base import Observation
 from ..sensing import axial_force
-from .base import Observation
+from .build import make_part, make_task, mujoco_config
 
 __all__ = ["ArmPlant", "make_part", "JOINT_SPEED"]
-
-
-def make_part(sc: Any, told: bool = False) -> Any:
-    """The workpiece of a scenario, or the surface the controller is told (``runtime.build``)."""
-    from ..runtime.build import make_part as _make_part
-
-    return _make_part(sc, told)
 
 
 class ArmPlant:
@@ -33,8 +28,6 @@ class ArmPlant:
     time (s). Attributes ``backend``, ``task``, ``model``, ``data``, ``arm``, ``part``, ``path``."""
 
     def __init__(self, sc: Any, truth: bool = False) -> None:
-        from ..runtime.build import make_task, mujoco_config
-
         self.sc = sc
         self.task = make_task(sc, truth=truth or None)
         self.backend = MujocoArm(mujoco_config(sc, self.task))
