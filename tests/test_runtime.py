@@ -161,19 +161,27 @@ def test_sim_clock_runs_have_no_timing_metrics():
 
 
 def test_clock_primitives():
+    import gc
+    import os
+
     w = WallClock(0.001, realtime=False)
     w.start()
     st = PeriodStats()
     for _ in range(20):
         st.add(*w.wait())
+    w.close()
     m = period_metrics(st, 0.001)
     assert m["overruns"] == 0 or m["overruns"] <= 20
     assert len(st.start) == 20 and all(x >= 0 for x in st.late)
+    assert all(abs(b - a - 0.001) < 0.001 for a, b in zip(st.start[1:], st.start[2:]))
     assert SimClock(0.002).wait() == (0.0, 0.0, 0.0)
+    policy = os.sched_getscheduler(0)
     s = StreamClock(0.002)
     s.start()
     assert s.wait()[0] >= 0.0
-    assert "SCHED_FIFO" in WallClock(0.002).realtime_note or "platform" in WallClock(0.002).realtime_note
+    assert s.realtime_note.startswith("paced by the robot's state stream; SCHED_FIFO")
+    s.close()  # the process's scheduling and collector as they were
+    assert os.sched_getscheduler(0) == policy and gc.isenabled()
 
 
 class NoTruth(Recording):
@@ -290,3 +298,40 @@ def test_the_cli_exits_3_on_an_axis_safety_stop_and_keeps_the_log(monkeypatch, t
     doc = json.loads(js.read_text())
     assert doc["safety"]["stopped"] is True and doc["safety"]["t"] == pytest.approx(0.2)
     assert len(read_log(log)["t"]) == 100  # every period before the stop, written as it ran
+
+
+# --- the garbage collector out of the periods -------------------------------------------------
+
+def test_gc_pause_holds_automatic_collection_and_restores_it():
+    import gc
+
+    from forcetrack.realtime import GcPause
+
+    assert gc.isenabled()
+    outer, inner = GcPause(young_every=2, middle_every=4), GcPause()
+    outer.start()
+    assert not gc.isenabled() and gc.get_freeze_count() > 0
+    inner.start()  # a second loop in the same process (the server in a thread)
+    before = gc.get_count()[0]
+    junk = [[i] for i in range(1000)]  # young objects
+    assert gc.get_count()[0] > before  # counted, not collected: automatic collection is off
+    outer.slack()
+    outer.slack()  # the second call collects the youngest generation
+    assert gc.get_count()[0] < 10
+    del junk
+    outer.stop()
+    assert gc.isenabled()  # the first to start restores it
+    inner.stop()
+    outer.stop()  # safe twice
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+def test_a_wall_clock_run_says_what_it_got_and_leaves_the_process_as_it_found_it():
+    import gc
+    import os
+
+    policy = os.sched_getscheduler(0)
+    res = simulate_arm(_short(**{"run.duration": 0.3}), clock="wall")
+    assert res.realtime.startswith("SCHED_FIFO") and res.to_dict()["realtime"] == res.realtime
+    assert simulate_arm(_short(**{"run.duration": 0.3})).realtime is None  # the sim clock: none
+    assert gc.isenabled() and gc.get_freeze_count() == 0 and os.sched_getscheduler(0) == policy

@@ -700,3 +700,29 @@ def test_restart_per_client_starts_each_client_fresh_and_still():
             assert arm.starts == 1 + n  # the server's own start, then one per client
             cl.close()
             assert until(lambda: srv.stats()["client"] is None, 1.0)
+
+
+def test_states_leave_at_the_publish_time_not_before():
+    """Each state is sent publish_delay after its deadline, whatever the period's work took."""
+    srv = UdpServer(Kinematic(), publish_delay=1e-3)
+    rx = raw_socket()
+    try:
+        assert srv.publish_delay == 1e-3 and UdpServer(Kinematic(), publish_delay=1.0).publish_delay == TS / 2
+        st = Kinematic().start()
+        for wait in (0.003, -0.001):  # ahead: held until then; past: sent at once
+            at = time.monotonic() + wait
+            srv._publish_at = at
+            srv._publish(st, rx.getsockname())
+            sent = time.monotonic()
+            p = decode(rx.recv(2048))
+            assert p.kind == STATE and p.t_send >= min(at, sent - 1e-3)
+            if wait > 0:
+                assert p.t_send >= at
+    finally:
+        rx.close()
+        srv.close()
+
+
+def test_the_client_polls_shortly_before_a_state_is_due():
+    b = UdpBackend("udp://127.0.0.1:9", Ts=TS, spin=1.0)
+    assert b.spin == TS / 4 and UdpBackend("udp://127.0.0.1:9", Ts=TS).spin == 4e-4

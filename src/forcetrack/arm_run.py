@@ -82,7 +82,8 @@ def simulate_arm(sc: Any, *, trace: bool = False, log: str | Path | None = None,
         if writer is not None:
             writer.close()
         hooks.close()
-    res = RunResult(sc, out.metrics, _trace(out.rows), out.wall_time)
+    res = RunResult(sc, out.metrics, _trace(out.rows), out.wall_time,
+                    realtime=clk.realtime_note if not isinstance(clk, SimClock) else None)
     if stop is not None:
         res.safety = {"stopped": True, "reason": out.stopped, "t": out.t_end}
         raise SafetyStop(str(stop), partial=res)

@@ -204,7 +204,7 @@ def serve(scenario: str | None, sets: Sequence[str], host: str, port: int, allow
     backend = make_backend(sc)
     server = UdpServer(backend, host=host, port=port, allow=tuple(allow) or ("127.0.0.0/8",),
                        watchdog_periods=sc.robot.watchdog_periods, restart_per_client=not keep)
-    from .runtime.clocks import set_fifo
+    from .realtime import set_fifo
 
     fifo = set_fifo()  # the servo controller's own 500 Hz tick, where the process may have it
     h, p = server.address
@@ -227,6 +227,8 @@ def _report_arm(sc: Any, res: Any, out: Path, log: Path, json_path: str | None) 
     from .plot_log import plot_arm_run
 
     _print_metrics(sc.name, res.metrics, res.wall_time)
+    if res.realtime is not None:
+        click.echo(f"real time: {res.realtime}", err=True)
     written = [log]
     if res.trace is not None and len(res.trace.t) > 1:
         written.append(plot_arm_run(res.trace, out / f"{sc.name}.png", title=sc.name))

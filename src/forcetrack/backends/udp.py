@@ -522,7 +522,10 @@ class UdpBackend:
     is dropped as "peer". bind: the local (host, port) (default: an ephemeral port on the
     loopback for a loopback server, else on every interface). connect_timeout: s, how long
     :meth:`start` waits for the first state. max_age: s, states that took longer than this beyond
-    the fastest recent one are dropped as "stale" (default: the watchdog time).
+    the fastest recent one are dropped as "stale" (default: the watchdog time). spin: s before a
+    state is due (one period after the last) at which the wait stops sleeping in ``select`` and
+    polls the socket (at most Ts / 4): a thread woken from a sleep can take hundreds of
+    microseconds to run on a virtual machine, a polling one takes the state as it comes.
 
     The robot's server paces the loop: :meth:`exchange` returns with the first state newer than
     the last one (the freshest, if several are waiting). State times are rebased so that the
@@ -535,7 +538,7 @@ class UdpBackend:
     def __init__(self, url_or_host: str, port: int | None = None, Ts: float = 0.002,
                  watchdog_periods: int = DEFAULT_WATCHDOG_PERIODS, allow: Iterable[str] | None = None,
                  *, bind: tuple[str, int] | None = None, connect_timeout: float = 1.0,
-                 max_age: float | None = None) -> None:
+                 max_age: float | None = None, spin: float = 4e-4) -> None:
         if port is None:
             host, port = parse_udp_url(url_or_host)
         else:
@@ -550,6 +553,8 @@ class UdpBackend:
         self.url = f"udp://{host}:{self.port}"
         self.Ts = float(Ts)
         self.watchdog_periods = watchdog_periods
+        self.spin = min(max(float(spin), 0.0), self.Ts / 4)
+        self._due = 0.0  # monotonic s: when the next state is due
         self.connect_timeout = float(connect_timeout)
         self._allow_spec = allow
         self._bind = bind
@@ -726,14 +731,18 @@ class UdpBackend:
                         link.superseded += 1
                     best = st
             if best is not None:
+                self._due = time.monotonic() + self.Ts
                 return best
-            remaining = deadline - time.monotonic()
+            now = time.monotonic()
+            remaining = deadline - now
             if remaining <= 0.0 or self._bye:
                 return None
-            try:
-                select.select((sock,), (), (), remaining)
-            except (OSError, ValueError):
-                return None
+            sleep = min(remaining, self._due - self.spin - now)
+            if sleep > 0.0:  # sleep until shortly before the state is due, then poll
+                try:
+                    select.select((sock,), (), (), sleep)
+                except (OSError, ValueError):
+                    return None
 
     def _handle(self, data: bytes, addr: tuple[str, int]) -> RobotState | None:
         link = self._link

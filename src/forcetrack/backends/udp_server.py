@@ -19,6 +19,7 @@ import time
 from typing import Any, Iterable
 
 from ..errors import ForcetrackError
+from ..realtime import GC_SLACK, GcPause
 from .base import Backend, BackendError, PoseTarget, RobotState
 from .udp import (BYE, COMMAND, DEFAULT_WATCHDOG_PERIODS, HELLO, _Allow, _Link, _new_session,
                   _Ring, _udp_socket, encode_bye, encode_state)
@@ -38,7 +39,10 @@ class UdpServer:
     without a valid packet from the client the server holds the robot and frees itself for a new
     client. max_age: s, commands that took longer than this beyond the fastest recent one are
     dropped as "stale" (default: the watchdog time). spin: s, how long before each deadline the
-    sleep ends and a spin on the clock begins (at most Ts / 4). restart_per_client: restart the
+    sleep ends and a spin on the clock begins (at most Ts / 4). publish_delay: s after each deadline
+    at which its state is sent (at most Ts / 2): the period's work (the command applied, the physics
+    stepped) is done by then, so the states leave on a fixed schedule whatever that work took (the
+    client's periods start on them). restart_per_client: restart the
     backend (``start()``) when a new client opens a session (a simulated robot: every run over the
     link then starts as an in-process run does).
 
@@ -49,7 +53,7 @@ class UdpServer:
     def __init__(self, backend: Backend, host: str = "127.0.0.1", port: int = 0,
                  allow: Iterable[str] | None = ("127.0.0.1",),
                  watchdog_periods: int = DEFAULT_WATCHDOG_PERIODS, *, max_age: float | None = None,
-                 spin: float = 2e-4, restart_per_client: bool = False) -> None:
+                 spin: float = 4e-4, publish_delay: float = 5e-4, restart_per_client: bool = False) -> None:
         Ts = float(backend.Ts)
         if not (math.isfinite(Ts) and Ts > 0):
             raise ForcetrackError(f"udp server: backend.Ts = {backend.Ts!r} s: expected a period > 0")
@@ -65,6 +69,8 @@ class UdpServer:
         self.Ts = Ts
         self.watchdog_periods = watchdog_periods
         self.spin = min(max(float(spin), 0.0), Ts / 4)
+        self.publish_delay = min(max(float(publish_delay), 0.0), Ts / 2)
+        self._publish_at = 0.0
         self._allow = _Allow(allow)
         self._sock = _udp_socket(host, port)
         h, p = self._sock.getsockname()[:2]
@@ -127,16 +133,21 @@ class UdpServer:
             self._serving = True
             self._idle.clear()
             self._thread = threading.current_thread()
+        pause = GcPause()
         try:
             if self._state is None:
                 self._state = self.backend.start()
+            pause.start()
             Ts, spin, sock = self.Ts, self.spin, self._sock
             stop = self._stop
             now = time.monotonic()
             t_end = math.inf if duration is None else now + duration
             deadline = now + Ts
             while not stop.is_set() and not (stop_event is not None and stop_event.is_set()):
-                # sleep in select until the spin begins, taking packets as they come
+                # collect young garbage if the period has time to spare; then sleep in select
+                # until the spin begins, taking packets as they come
+                if deadline - spin - time.monotonic() > GC_SLACK:
+                    pause.slack()
                 while True:
                     remaining = deadline - spin - time.monotonic()
                     if remaining <= 0.0:
@@ -153,6 +164,7 @@ class UdpServer:
                     self._drain()
                 self._drain()
                 late = time.monotonic() - deadline
+                self._publish_at = deadline + self.publish_delay
                 self._tick()
                 self._late.add(late)
                 deadline += Ts
@@ -166,6 +178,7 @@ class UdpServer:
                 if now >= t_end:
                     break
         finally:
+            pause.stop()
             with self._lock:
                 self._serving = False
                 self._thread = None
@@ -249,7 +262,7 @@ class UdpServer:
             else:  # restarted: the robot waits, still, for its first command; its clock does not run
                 c["periods"] += 1
                 if self._client is not None:
-                    self._send_state(self._state, self._client)
+                    self._publish(self._state, self._client)
                 return
         if link.session is not None and self._period - self._alive >= self.watchdog_periods:
             c["watchdog_trips"] += 1
@@ -265,7 +278,14 @@ class UdpServer:
         self._period += 1
         c["periods"] += 1
         if self._client is not None:
-            self._send_state(self._state, self._client)
+            self._publish(self._state, self._client)
+
+    def _publish(self, state: RobotState, addr: tuple[str, int]) -> None:
+        """Send the state at the period's publish time (at once if that has passed)."""
+        at = self._publish_at
+        while time.monotonic() < at:
+            pass
+        self._send_state(state, addr)
 
     def _send_state(self, state: RobotState, addr: tuple[str, int]) -> None:
         now = time.monotonic()

@@ -60,6 +60,8 @@ class RunResult:
     trace: Trace | None = None
     wall_time: float = 0.0
     safety: dict[str, Any] | None = None
+    #: a real-time run: what the scheduler granted, one line (e.g. "SCHED_FIFO priority 80")
+    realtime: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (docs/json.md): ``scenario`` (its name), ``metrics``, ``wall_time`` (s) and
@@ -70,4 +72,6 @@ class RunResult:
                "wall_time": self.wall_time, "config": self.scenario.to_dict()}
         if self.safety is not None:
             out["safety"] = self.safety
+        if self.realtime is not None:
+            out["realtime"] = self.realtime
         return out

@@ -5,22 +5,26 @@
 deadline, then a short spin to it (never a pure spin); SCHED_FIFO where the process may have it
 (Linux, root or CAP_SYS_NICE), and :attr:`WallClock.realtime_note` says which. Both record, per
 period, its start, the compute time of the work and its lateness.
+
+On the wall and stream clocks Python's cyclic garbage collector does not run on its own
+(``realtime.GcPause``): the young generations are collected in the slack of a period instead.
 """
 
 from __future__ import annotations
 
-import os
 import time
 from typing import Any
 
 import numpy as np
 
+from ..realtime import GC_SLACK, Fifo, GcPause, set_fifo
+
 __all__ = ["SimClock", "WallClock", "StreamClock", "PeriodStats", "period_metrics", "set_fifo"]
 
-#: the wall clock wakes this long before a deadline and spins the rest (s)
-SPIN = 150e-6
-
-
+#: the wall clock wakes this long before a deadline and spins the rest (s): on this project's
+#: 2-core VM a sleep overshoots by up to ~0.3 ms, and a 0.15 ms spin gave a period jitter p99 of
+#: 0.36 ms, 0.4 ms gives 0.04-0.07 ms (benchmarks/bench_realtime.py)
+SPIN = 400e-6
 class SimClock:
     """No waiting: period k starts at k Ts of simulated time."""
 
@@ -50,12 +54,21 @@ class WallClock:
 
     def __init__(self, Ts: float, realtime: bool = True, spin: float = SPIN) -> None:
         self.Ts, self.spin = float(Ts), float(spin)
-        self.realtime_note = set_fifo() if realtime else "SCHED_FIFO not asked for"
+        self.realtime = bool(realtime)
+        #: what the scheduler granted (one line), once started
+        self.realtime_note = "SCHED_FIFO not asked for" if not realtime else "not started"
         self._t0 = 0.0
         self._k = 0
         self._last_start = 0.0
+        self.gc = GcPause()
+        self._fifo = Fifo()
 
     def start(self) -> None:
+        """Start the schedule (SCHED_FIFO asked for if ``realtime``; the collector held off until
+        :meth:`close`, which puts both back)."""
+        if self.realtime:
+            self.realtime_note = self._fifo.start()
+        self.gc.start()
         self._t0 = time.perf_counter()
         self._last_start = self._t0
         self._k = 0
@@ -71,6 +84,9 @@ class WallClock:
         self._k += 1
         deadline = self._t0 + self._k * self.Ts
         gap = deadline - done - self.spin
+        if gap > GC_SLACK:
+            self.gc.slack()
+            gap = deadline - time.perf_counter() - self.spin
         if gap > 0.0:
             time.sleep(gap)
         while time.perf_counter() < deadline:
@@ -80,18 +96,8 @@ class WallClock:
         return now - self._t0, compute, max(now - deadline, 0.0)
 
     def close(self) -> None:
-        pass
-
-
-def set_fifo() -> str:
-    """Ask for SCHED_FIFO (priority 80); say what was granted."""
-    if not hasattr(os, "sched_setscheduler"):
-        return "SCHED_FIFO not available on this platform: ordinary scheduling"
-    try:  # children (a server, a viewer) do not inherit it
-        os.sched_setscheduler(0, os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0), os.sched_param(80))
-        return "SCHED_FIFO priority 80"
-    except (PermissionError, OSError) as exc:
-        return f"SCHED_FIFO refused ({exc.strerror or exc}): ordinary scheduling"
+        self.gc.stop()
+        self._fifo.stop()
 
 
 class PeriodStats:
@@ -131,10 +137,13 @@ class StreamClock(WallClock):
 
     kind = "stream"
 
-    def __init__(self, Ts: float, realtime: bool = False) -> None:
+    def __init__(self, Ts: float, realtime: bool = True) -> None:
         super().__init__(Ts, realtime=realtime)
-        self.realtime_note = "paced by the robot's state stream; " + self.realtime_note
         self._arrived: float | None = None
+
+    def start(self) -> None:
+        super().start()
+        self.realtime_note = "paced by the robot's state stream; " + self.realtime_note
 
     def timed(self, backend: Any) -> Any:
         """``backend`` with its state arrivals recorded by this clock (all else passed through)."""
@@ -143,6 +152,8 @@ class StreamClock(WallClock):
     def wait(self) -> tuple[float, float, float]:
         now = time.perf_counter()
         arrived = self._arrived if self._arrived is not None else now
+        if arrived + self.Ts - now > GC_SLACK:  # the next state is that far away at least
+            self.gc.slack()
         self._k += 1
         return (arrived - self._t0, now - arrived,
                 max(arrived - (self._t0 + self._k * self.Ts), 0.0))
