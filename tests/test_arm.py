@@ -9,6 +9,7 @@ import pytest
 
 import forcetrack as ft
 from forcetrack.cli import main
+from forcetrack.errors import ScenarioError
 from forcetrack.runtime.arm_axis import ArmPlant
 from forcetrack.scenario import load_scenario, scenario_from_dict
 
@@ -17,7 +18,7 @@ QUIET = {"tool": {"vibration_1x": 0.0, "vibration_2x": 0.0}}
 
 
 def _arm(**sections):
-    data = {"robot": {"plant": "ur5e"}, "controller": {"F_d": 10.0}, **QUIET}
+    data = {"robot": {"plant": "ur5e"}, "controller": {"F_d": 10.0, "B_r": 130.0}, **QUIET}  # stable gains (the check)
     for k, v in sections.items():
         data[k] = {**data.get(k, {}), **v}
     return scenario_from_dict(data)
@@ -87,17 +88,25 @@ def test_user_mjcf_arm_runs_end_to_end(tmp_path, keep_actuators):
             spec.delete(a)
     spec.site("flange").name = "ee_site"
     (tmp_path / "arm.xml").write_text(spec.to_xml())
-    B_r = 40.0 if keep_actuators else 400.0
+    B_r = 130.0 if keep_actuators else 400.0
     (tmp_path / "s.toml").write_text(
         '[robot]\nplant = "mjcf"\nmodel = "arm.xml"\nflange_site = "ee_site"\n'
         f'[controller]\nF_d = 10.0\nB_r = {B_r}\n[path]\nkind = "horizontal"\n[run]\nduration = 6.0\n')
     sc = load_scenario(tmp_path / "s.toml")
     pl = ArmPlant(sc)
     assert pl.arm.n == 6 and len(pl.arm.actuator_ids) == 6
+    if not keep_actuators:
+        # servos of 1000 N m/rad cannot hold the arm up: it falls 14 mm into the part within 0.1 s of
+        # the start, whatever is commanded; the check sees that its step response is no servo's and
+        # refuses the run before anything moves (docs/safety.md: what the supervisor cannot catch)
+        with pytest.raises(ScenarioError, match="not a lag after a delay"):
+            ft.simulate(sc)
+        assert main(["simulate", str(tmp_path / "s.toml")]) == 2
+        return
     r = ft.simulate(sc)
     assert r.metrics["first_contact_time"] is not None
     assert r.metrics["contact_loss_fraction"] == 0.0
-    assert r.metrics["force_error_max"] < (3.0 if keep_actuators else 10.0)
+    assert r.metrics["force_error_max"] < 3.0
     (tmp_path / "bad.toml").write_text('[robot]\nplant = "mjcf"\nmodel = "arm.xml"\nflange_site = "nope"\n')
     assert main(["simulate", str(tmp_path / "bad.toml")]) == 2
 
@@ -117,9 +126,14 @@ def test_short_examples(name):
 
 def test_paper_gains_on_the_freeform_part_lose_contact():
     """Measured, and predicted by the stability analysis with the arm's servo lag (REPRODUCTION.md)."""
-    sc = load_scenario(ROOT / "examples" / "paper-ur5e-complex.toml", {"path.kind": "horizontal",
-                                                                      "run.duration": 4.0})
-    assert ft.simulate(sc).metrics["contact_loss_fraction"] > 0.2
+    from forcetrack.experiments.section5 import PAPER_GAINS_SAFETY
+
+    ov = {"path.kind": "horizontal", "run.duration": 4.0, "controller.B_r": 40.0}
+    sc = load_scenario(ROOT / "examples" / "paper-ur5e-complex.toml", ov)
+    with pytest.raises(ScenarioError, match="below the smallest stable"):  # refused before moving
+        ft.simulate(sc)
+    # run as the paper printed it, with the supervisor's limits opened (as Sect. 5's study does)
+    assert ft.simulate(sc.with_overrides(PAPER_GAINS_SAFETY)).metrics["contact_loss_fraction"] > 0.2
 
 
 ARM_HONOURED = {

@@ -38,7 +38,7 @@ def recorded(sc, tmp_path_factory):
 def _play(sc, backend):
     """simulate_arm on a replay: the end of the log ends the run normally."""
     res = simulate_arm(sc, backend=backend, trace=True)
-    assert backend.finished and res.safety is None
+    assert backend.finished and not res.safety["stopped"]
     return res
 
 
@@ -77,7 +77,7 @@ def test_replay_run_ends_normally_with_the_logged_scenario(sc, recorded, tmp_pat
     assert logged_scenario(path).to_dict() == sc.to_dict()
     out = tmp_path / "replayed.mcap"
     res = replay_run(path, trace=True, log=out)  # the scenario from the log's metadata
-    assert res.safety is None
+    assert not res.safety["stopped"]
     assert np.array_equal(res.trace.X_t, rec.trace.X_t)
     assert compare(path, out).ok  # the replay's own log, row by row
     with pytest.raises(ForcetrackError, match=r"run.Ts = 0.001 .* every 0.002 s"):
@@ -169,7 +169,7 @@ def test_a_cut_mcap_replays_its_complete_part(sc, recorded, tmp_path):
     assert compare(cut, res).ok
     partial = compare(path, res)  # against the whole recording: the same rows, fewer of them
     assert not partial.ok and partial.max_abs == 0.0 and partial.n == n
-    assert replay_run(cut, sc).safety is None
+    assert not replay_run(cut, sc).safety["stopped"]
 
 
 def test_backend_contract(recorded):

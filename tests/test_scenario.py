@@ -97,6 +97,8 @@ ARM_ONLY = ("workpiece.", "tool.", "path.", "robot.plant", "robot.model", "robot
             # robot backends: tests/test_robots.py (open_robot passes them on), tests/test_udp_e2e.py
             "robot.ur_command", "robot.lookahead_time", "robot.servo_gain", "robot.watchdog_periods",
             "robot.servo_model",  # tests/test_servo_measured.py
+            # the supervisor and the faults act on robots: tests/test_safety.py, each key
+            "safety.", "faults.", "sensor.range",
             )
 
 

@@ -21,7 +21,7 @@ def test_the_ur_servo_model_is_in_the_arms_command_path():
 
 
 def test_measured_servo_enters_the_analysis():
-    rep = arm_stability_report(ft.load_scenario("paper-ur5e-complex"))
+    rep = arm_stability_report(ft.load_scenario("paper-ur5e-complex", {"controller.B_r": 40.0}))
     m = rep["servo_measured"]
     assert 2 <= m["delay_steps"] <= 6 and 0.005 < m["servo_lag"] < 0.03 and m["fit_rms"] < 0.05
     assert rep["stable"] is False and rep["B_r_min"] > 40.0  # the paper's B_r = 40 on the freeform part
@@ -33,6 +33,13 @@ def test_ur_servo_verdict_agrees_with_the_arm_simulation(B_r, stable):
     sc = ft.load_scenario("paper-ur5e-curved", {**UR, "controller.B_r": B_r, "path.kind": "horizontal",
                                                 "run.duration": 8.0})
     assert arm_stability_report(sc)["stable"] is stable
+    if not stable:  # refused before moving; run anyway with the limits opened, to see what it does
+        from forcetrack.errors import ScenarioError
+        from forcetrack.experiments.section5 import PAPER_GAINS_SAFETY
+
+        with pytest.raises(ScenarioError, match="below the smallest stable"):
+            ft.simulate(sc)
+        sc = sc.with_overrides(PAPER_GAINS_SAFETY)
     m = ft.simulate(sc).metrics
     if stable:
         assert m["contact_loss_fraction"] == 0.0 and m["force_error_max"] < 2.0

@@ -16,6 +16,7 @@ on if set); ``run.duration`` caps the simulated time. The robot is the MuJoCo ar
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -25,7 +26,8 @@ from .backends.mujoco_arm import MujocoArm
 from .errors import SafetyStop, ScenarioError
 from .io.results import ARM_COLUMNS, ARM_UNITS, RunResult, Trace
 from .backends.base import BackendError
-from .runtime.build import control_spec, make_task, mujoco_config
+from .runtime.build import (check_before_moving, control_spec, make_task, mujoco_config, safety_limits,
+                            with_faults)
 from .runtime.clocks import SimClock, StreamClock, WallClock
 from .runtime.loop import run_task
 from .task.polishing import PHASES
@@ -58,6 +60,9 @@ def simulate_arm(sc: Any, *, trace: bool = False, log: str | Path | None = None,
         except BackendError as exc:
             raise ScenarioError(f"scenario error: workpiece.position = {list(sc.workpiece.position)}: "
                                 f"the path's start is out of the arm's reach ({exc})") from None
+    check = check_before_moving(sc, task, backend)  # refuses in one line (exit 2) before anything moves
+    ctl = replace(ctl, safety=safety_limits(sc, task, check.get("press_capability")))
+    backend = with_faults(sc, backend)  # [faults], for tests of the supervisor (off by default)
     if getattr(backend, "paced", False):
         clk: Any = StreamClock(backend.Ts)
         backend = clk.timed(backend)
@@ -84,8 +89,9 @@ def simulate_arm(sc: Any, *, trace: bool = False, log: str | Path | None = None,
         hooks.close()
     res = RunResult(sc, out.metrics, _trace(out.rows), out.wall_time,
                     realtime=clk.realtime_note if not isinstance(clk, SimClock) else None)
+    res.safety = {**out.safety, "check": check}
     if stop is not None:
-        res.safety = {"stopped": True, "reason": out.stopped, "t": out.t_end}
+        res.safety.setdefault("t", out.t_end)
         raise SafetyStop(str(stop), partial=res)
     return res
 

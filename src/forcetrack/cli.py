@@ -201,7 +201,9 @@ def serve(scenario: str | None, sets: Sequence[str], host: str, port: int, allow
         load_scenario(scenario, _overrides(sets))
     if sc.robot.plant == "axis":
         raise ForcetrackError("serve: robot.plant = 'axis': serve runs an arm ('ur5e' or 'mjcf')")
-    backend = make_backend(sc)
+    from .runtime.build import with_faults
+
+    backend = with_faults(sc, make_backend(sc))  # the robot's side of [faults], if any
     server = UdpServer(backend, host=host, port=port, allow=tuple(allow) or ("127.0.0.0/8",),
                        watchdog_periods=sc.robot.watchdog_periods, restart_per_client=not keep)
     from .realtime import set_fifo

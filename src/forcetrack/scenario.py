@@ -27,6 +27,8 @@ __all__ = [
     "RobotConfig",
     "SensorConfig",
     "RunConfig",
+    "SafetyConfig",
+    "FaultsConfig",
     "load_scenario",
     "scenario_from_dict",
     "parse_override",
@@ -148,6 +150,9 @@ class SensorConfig(_Section):
     accuracy: float = _f(0.0, "-", "bound of a gain error drawn once per run (0.025: the paper's 2.5 %)",
                          ge=0.0, le=0.5)
     zero_before_contact: bool = _f(False, "-", "arm: tare the reading in the air before the approach")
+    range: float = _f(0.0, "N", "the F/T sensor's measuring range along the tool axis: a reading at or beyond "
+                      "it is saturated (a safety stop), F_d and safety.force_max must be below it; 0 = not known",
+                      ge=0.0, le=1e5)
 
 
 class WorkpieceConfig(_Section):
@@ -199,6 +204,53 @@ class RunConfig(_Section):
         None, "s", "start of the steady-state window; default: the last half of the run", ge=0.0)
 
 
+class SafetyConfig(_Section):
+    """[safety]: the supervisor's rules (docs/safety.md). It sits between the law and every robot."""
+
+    force_max: float = _f(0.0, "N", "a measured force above this retreats the tool and stops the run; 0 = "
+                          "force_factor F_d, never above the sensor's range or what the arm can press", ge=0.0, le=1e5)
+    force_factor: float = _f(2.5, "-", "force_max = force_factor F_d when force_max = 0", ge=1.2, le=20.0)
+    clamp_fraction: float = _f(0.8, "-", "above this fraction of force_max the command may not move further "
+                               "into the part (clamp)", gt=0.0, le=1.0)
+    speed_max: float = _f(0.25, "m/s", "the command's speed along the normal (clamped to it)", gt=0.0, le=5.0)
+    accel_max: float = _f(25.0, "m/s^2", "the command's acceleration along the normal (clamped to it)", gt=0.0, le=1e4)
+    tcp_speed_max: float = _f(0.5, "m/s", "the TCP target's speed: beyond it, a stop", gt=0.0, le=5.0)
+    workspace_margin: float = _f(0.1, "m", "the TCP targets must stay in the part's box grown by this "
+                                 "(and up to the start height plus this above it): beyond, a stop", ge=0.0, le=5.0)
+    contact_lost_max: float = _f(0.5, "s", "on the path, a force below contact_level F_d for longer than this "
+                                 "retreats and stops", gt=0.0, le=60.0)
+    contact_level: float = _f(0.05, "-", "the fraction of F_d below which contact counts as lost", ge=0.0, le=1.0)
+    stale_periods: int = _f(10, "periods", "a robot state that does not advance for this many periods: a stop",
+                            ge=1, le=5000)
+    frozen_periods: int = _f(50, "periods", "in contact, a wrench repeated to the bit for this many periods "
+                             "(a frozen sensor): retreat and stop; 0 = not checked", ge=0, le=5000)
+    spike_max: float = _f(0.0, "N", "a jump of the reading within one period above this is rejected (the law "
+                          "keeps the last good one); 0 = force_max / 2", ge=0.0, le=1e5)
+    spike_periods: int = _f(3, "periods", "that many rejected readings in a row: retreat and stop", ge=1, le=1000)
+    overruns_max: int = _f(5, "periods", "real-time runs: that many late periods in a row: a stop", ge=1, le=5000)
+    retreat_speed: float = _f(0.02, "m/s", "the speed of a safety retreat along the normal", gt=0.0, le=0.5)
+    retreat_distance: float = _f(0.01, "m", "how far a safety retreat lifts the tool", gt=0.0, le=0.5)
+    allow_unstable: bool = _f(False, "-", "run a loop the stability check calls unstable (the supervisor "
+                              "must then catch it); false: refused before moving (exit 2)")
+
+
+class FaultsConfig(_Section):
+    """[faults]: faults injected between the loop and the robot, off by default (docs/safety.md)."""
+
+    packet_loss: float = _f(0.0, "-", "the fraction of commands and of states lost (each at random)", ge=0.0, le=0.9)
+    dropout_at: float = _f(0.0, "s", "from this time every command and state is lost ...", ge=0.0, le=3600.0)
+    dropout_for: float = _f(0.0, "s", "... for this long; 0 = no dropout", ge=0.0, le=3600.0)
+    sensor_nan_at: float = _f(0.0, "s", "from this time the wrench reads NaN; 0 = never", ge=0.0, le=3600.0)
+    sensor_spike_at: float = _f(0.0, "s", "at this time one reading is multiplied by spike_factor; 0 = never",
+                                ge=0.0, le=3600.0)
+    spike_factor: float = _f(10.0, "-", "the factor of that spike", ge=-1e4, le=1e4)
+    sensor_freeze_at: float = _f(0.0, "s", "from this time the wrench stays at its last value; 0 = never",
+                                 ge=0.0, le=3600.0)
+    servo_saturation: float = _f(1.0, "-", "simulated arms: the fraction of each actuator's torque limit it "
+                                 "can give (1 = all)", gt=0.0, le=1.0)
+    seed: int = _f(0, "-", "seed of the packet-loss draws", ge=0)
+
+
 class Scenario(BaseModel):
     """One run: controller, environment, surface, robot, sensor, run. SI units throughout."""
 
@@ -214,6 +266,8 @@ class Scenario(BaseModel):
     tool: ToolConfig = Field(default_factory=ToolConfig)
     path: PathConfig = Field(default_factory=PathConfig)
     run: RunConfig = Field(default_factory=RunConfig)
+    safety: SafetyConfig = Field(default_factory=SafetyConfig)
+    faults: FaultsConfig = Field(default_factory=FaultsConfig)
     base_dir: str = Field(".", exclude=True, description="folder that relative paths are resolved against")
 
     @model_validator(mode="after")
@@ -258,6 +312,16 @@ class Scenario(BaseModel):
                                      "or 'mjcf') only")
         if len(self.workpiece.position) != 3:
             raise ValueError(f"@workpiece.position@{self.workpiece.position}@must be [x, y, z] in m (m)")
+        z = self.sensor.range
+        if z > 0.0 and self.controller.F_d >= z:
+            raise ValueError(f"@controller.F_d@{self.controller.F_d}@must be below the sensor's range "
+                             f"sensor.range = {z:g} N (N)")
+        if z > 0.0 and self.safety.force_max >= z:
+            raise ValueError(f"@safety.force_max@{self.safety.force_max}@must be below the sensor's range "
+                             f"sensor.range = {z:g} N (N)")
+        fm = self.safety.force_max
+        if fm > 0.0 and fm <= self.controller.F_d:
+            raise ValueError(f"@safety.force_max@{fm}@must be above controller.F_d = {self.controller.F_d:g} N (N)")
         uses_samples = "samples" in (self.surface.profile, self.surface.reference_profile)
         if uses_samples and not self.surface.samples:
             raise ValueError("@surface.samples@''@must name a CSV file when a profile is 'samples' (path)")
@@ -331,6 +395,8 @@ _SECTIONS = {
     "tool": ToolConfig,
     "path": PathConfig,
     "run": RunConfig,
+    "safety": SafetyConfig,
+    "faults": FaultsConfig,
 }
 
 

@@ -17,6 +17,12 @@ __all__ = ["ServoStep", "servo_step_response", "arm_stability_report", "MAX_FIT_
 
 #: the largest delay (periods) the fit tries: UR's servoJ model can act like 30 periods
 MAX_FIT_DELAY = 60
+#: how many times the step test lifts an arm that sags into the gap (each by the sag it measured)
+SAG_TRIES = 5
+#: a step response the check can model: final gain within these bounds, fit error (fraction of the
+#: step) below FIT_RMS_MAX; else the check cannot vouch for the loop
+GAIN_RANGE = (0.8, 1.25)
+FIT_RMS_MAX = 0.15
 
 
 @dataclass
@@ -71,11 +77,18 @@ def servo_step_response(sc: Any = None, step: float = 1e-3, hold: float = 0.3,
     if step >= gap:
         raise ValueError(f"step {step} m would reach the part ({gap} m gap)")
     plant = ArmPlant(sc)
-    plant.reset()
     n0, n1 = int(round(hold / Ts)), int(round(duration / Ts))
     X = np.empty(n0 + n1)
-    for k in range(n0 + n1):
-        X[k] = plant.step(-gap + (step if k >= n0 else 0.0), 0.0).X_a
+    lift = 0.0  # an arm that sags more than half the gap is held higher by its sag, as the run's settle does
+    for _ in range(SAG_TRIES):
+        plant.reset()
+        for k in range(n0):
+            X[k] = plant.step(-gap - lift, 0.0).X_a
+        if X[n0 - 1] <= -0.5 * gap:
+            break
+        lift += X[n0 - 1] + gap
+    for k in range(n0, n0 + n1):
+        X[k] = plant.step(-gap - lift + step, 0.0).X_a
     base = X[n0 - 1]
     y = np.concatenate([[0.0], (X[n0:] - base) / step])  # y[j]: j periods after the step
     t = np.arange(y.size) * Ts
@@ -93,7 +106,7 @@ def servo_step_response(sc: Any = None, step: float = 1e-3, hold: float = 0.3,
             if e < best[0]:
                 best = (e, d, float(tau))
     return ServoStep(t, y, step, Ts, cross(0.632), cross(0.9) - cross(0.1), float(y.max() / final - 1.0),
-                     final, best[1], best[2], math.sqrt(best[0]), float(base + gap))
+                     final, best[1], best[2], math.sqrt(best[0]), float(X[n0 - 1] + gap + lift))
 
 
 
@@ -116,6 +129,14 @@ def arm_stability_report(sc: Any) -> dict[str, Any]:
 
     st = servo_step_response(sc, duration=0.6)
     d, tau, rms, _ = fit_first_order_delay(st.y, st.Ts, MAX_FIT_DELAY)
+    if not (GAIN_RANGE[0] <= st.gain <= GAIN_RANGE[1]) or rms > FIT_RMS_MAX or tau > 10.0:
+        return {"stable": False, "servo_unmodelled": True, "spectral_radius": math.nan,
+                "B_r_min": None, "B_r_max": None,
+                "servo_measured": {"t63": st.t63, "overshoot": st.overshoot, "gain": st.gain, "delay_steps": d,
+                                   "servo_lag": tau, "fit_rms": rms, "sag": st.sag},
+                "note": (f"the arm's response to a 1 mm step of the command in free air is not a lag after a "
+                         f"delay (final gain {st.gain:.3g}, fit error {100 * rms:.3g} % of the step; the arm "
+                         f"sags {1e3 * st.sag:.3g} mm): the loop cannot be analysed")}
     data = sc.to_dict()
     data["robot"] = {**{k: v for k, v in data["robot"].items() if k in ("start_gap",)},
                      "plant": "axis", "servo_lag": tau, "delay_steps": d}
@@ -128,8 +149,8 @@ def arm_stability_report(sc: Any) -> dict[str, Any]:
     from ..scenario import scenario_from_dict
 
     rep = stability_report(scenario_from_dict(data, base_dir=sc.base_dir))
-    rep["servo_measured"] = {"t63": st.t63, "overshoot": st.overshoot, "delay_steps": d, "servo_lag": tau,
-                             "fit_rms": rms}
+    rep["servo_measured"] = {"t63": st.t63, "overshoot": st.overshoot, "gain": st.gain, "delay_steps": d,
+                             "servo_lag": tau, "fit_rms": rms, "sag": st.sag}
     rep["note"] = (f"the arm's servo measured by a 1 mm step in free air: {d} period(s) of delay + a "
                    f"{tau * 1e3:.3g} ms lag (fit rms {100 * rms:.2g} % of the step); " + rep.get("note", ""))
     return rep

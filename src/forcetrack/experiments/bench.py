@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -37,6 +38,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from ..analysis.metrics import to_json_value
+from ..errors import SafetyStop
 from ..laws import LAWS, law_parameters
 from ..run import simulate, simulate_batch
 from ..scenario import Scenario, scenario_from_dict
@@ -202,9 +204,20 @@ def arm_scenario(bs: BenchScenario, law: str, params: Mapping[str, Any], duratio
     from .. import default_scenario
 
     fixed = LAW_FIXED.get(law, {})
+    # every law at its tuned gains, those the check before moving calls unstable too: the comparison
+    # shows what they do, under the supervisor (a stop is a result: the row says which rule)
     ov = {"controller.law": law, **{f"controller.{k}": v for k, v in {**fixed, **params}.items()},
-          **(bs.arm or {}), "run.duration": duration}
+          **(bs.arm or {}), "run.duration": duration, "safety.allow_unstable": True}
     return default_scenario(bs.arm_base).with_overrides(ov).model_copy(update={"name": bs.name})
+
+
+def arm_run(sc: Scenario) -> tuple[Any, dict[str, Any] | None]:
+    """(RunResult, the safety stop or None): an arm run the supervisor stopped is a result too."""
+    try:
+        return simulate(sc), None
+    except SafetyStop as exc:
+        res = exc.partial
+        return res, res.safety
 
 
 # ----------------------------------------------------------------------------------------------
@@ -266,7 +279,8 @@ def tune(laws: Sequence[str] | None = None, duration: float | None = None,
                 ov = {f"controller.{k}": [g[k] for g in grid] for k in grid[0]}
                 cost += _cost(simulate_batch(sc, ov, common_noise=True).metrics)
             else:  # the same seed for every point: the same sensor-noise realisation
-                cost += np.array([_cost(simulate(arm_scenario(ts, law, g, duration)).metrics) for g in grid])
+                runs = [arm_run(arm_scenario(ts, law, g, duration)) for g in grid]
+                cost += np.array([math.inf if stop else _cost(r.metrics) for r, stop in runs])
         best = int(np.argmin(cost))
         out[law] = {**grid[best], "cost": float(cost[best] / len(tset))}
         if progress:
@@ -433,13 +447,15 @@ def run_bench(plant: str = "axis", quick: bool = False, laws: Sequence[str] | No
             else:
                 sc = arm_scenario(bs, law, params, 3.0 if quick else 12.0)
                 reps = 1
-                r = simulate(sc)
+                r, stop = arm_run(sc)
                 wall[law] += r.wall_time
                 steps[law] += int(round(sc.run.duration / sc.run.Ts))
                 m = dict(r.metrics)
             row = {"scenario": bs.name, "law": law, "metrics": m, "F_d": sc.controller.F_d,
                    "resolution": sc.sensor.resolution, "K_e_nominal": sc.controller.K_e_nominal,
                    "K_e": sc.environment.K_e, "tuned": params}
+            if plant != "axis" and stop:
+                row["safety_stop"] = {k: stop.get(k) for k in ("rule", "t", "value", "limit")}
             if reps > 1:
                 row["repeats"] = reps
             res.results.append(row)

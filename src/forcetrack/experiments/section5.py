@@ -128,6 +128,15 @@ TRACK = PHASES.index("track")
 # ---------------------------------------------------------------------------------------------
 # scenarios and runs
 
+#: Sect. 5 runs the paper's gains as printed. The check before moving refuses B_r = 40 N s/m on this
+#: arm (docs/safety.md), and the supervisor would stop the freeform part's oscillation at 2.5 F_d;
+#: the study allows the loop and opens the force limit (10 F_d), the contact-loss time and the command
+#: bounds (their clamps would change the oscillation), so that
+#: what the paper's gains do here shows in its figures instead of a stop.
+PAPER_GAINS_SAFETY = {"safety.allow_unstable": True, "safety.force_max": 100.0, "safety.contact_lost_max": 60.0,
+                      "safety.speed_max": 5.0, "safety.accel_max": 1e4, "safety.tcp_speed_max": 5.0}
+
+
 def section5_scenario(part: str, K_r: float, B_r: float = B_R_PAPER, *, quick: bool = False,
                       duration: float | None = None) -> Scenario:
     """The Sect. 5 scenario of ``part`` (``"curved"`` / ``"complex"``) from the packaged example,
@@ -135,7 +144,7 @@ def section5_scenario(part: str, K_r: float, B_r: float = B_R_PAPER, *, quick: b
     if part not in SCENARIO_FILES:
         raise ValueError(f"part {part!r}: allowed {PARTS}")
     ov: dict[str, Any] = {"controller.K_r": float(K_r), "controller.B_r": float(B_r),
-                          "name": f"section5-{part}-Kr{K_r:g}-Br{B_r:g}"}
+                          "name": f"section5-{part}-Kr{K_r:g}-Br{B_r:g}", **PAPER_GAINS_SAFETY}
     if quick:
         ov.update(QUICK_OVERRIDES)
     if duration is not None:

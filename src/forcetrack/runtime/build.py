@@ -7,10 +7,13 @@ settings, the loop its :class:`~forcetrack.runtime.loop.ControlSpec`.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
+import numpy as np
+
 from .. import signal
-from ..backends.mujoco_arm import MujocoArmConfig
+from ..backends.mujoco_arm import MujocoArm, MujocoArmConfig
 from ..errors import ScenarioError
 from ..laws import Reference, get_law, law_params
 from ..paths import plan
@@ -19,9 +22,13 @@ from ..plants.contact import static_penetration
 from ..plants.parts import Part, load_height_map
 from ..plants.sensor import Sensor
 from ..task.polishing import PolishingTask, TaskTimes
+from ..safety.check import loop_verdict, press_capability
+from ..safety.faults import FaultConfig, FaultyBackend, saturate_servos
+from ..safety.supervisor import SafetyLimits
 from .loop import ControlSpec
 
-__all__ = ["make_part", "make_task", "mujoco_config", "control_spec"]
+__all__ = ["make_part", "make_task", "mujoco_config", "control_spec", "safety_limits", "check_before_moving",
+           "fault_config", "with_faults"]
 
 
 def make_part(sc: Any, told: bool = False) -> Part:
@@ -83,6 +90,87 @@ def _ur_servo(sc: Any) -> Any:
         return ServoConfig(lookahead_time=sc.robot.lookahead_time, gain=sc.robot.servo_gain, Ts=Ts, internal_dt=h)
     except ForcetrackError as exc:
         raise ScenarioError(f"scenario error: robot: {exc}") from None
+
+
+def workspace_box(sc: Any, part: Part, margin: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """The box (m, base frame) the TCP targets must stay in: the part's top over its extent, from
+    its lowest point less ``margin`` to its highest plus the start gap, the retreats and ``margin``."""
+    w = sc.workpiece
+    xs, ys = np.linspace(-w.length / 2, w.length / 2, 21), np.linspace(-w.width / 2, w.width / 2, 21)
+    pts = np.array([part.to_world(part.point(float(x), float(y))) for x in xs for y in ys])
+    up = sc.robot.start_gap + sc.path.retreat + sc.safety.retreat_distance + sc.tool.length
+    lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
+    hi[2] += up
+    return (tuple(float(v) for v in lo), tuple(float(v) for v in hi))  # type: ignore[return-value]
+
+
+def safety_limits(sc: Any, task: PolishingTask | None = None, capability: float | None = None) -> SafetyLimits:
+    """The supervisor's limits of a scenario (``[safety]``, ``sensor.range``): force_max = the key,
+    or force_factor F_d, never above the sensor's range or ``capability`` (N, what the arm can
+    press: ``check_before_moving``); the workspace box around the part (arm scenarios)."""
+    s, F_d = sc.safety, sc.controller.F_d
+    caps = [s.force_max if s.force_max > 0.0 else s.force_factor * F_d]
+    if sc.sensor.range > 0.0:
+        caps.append(sc.sensor.range)
+    if capability is not None and math.isfinite(capability):
+        caps.append(capability)
+    box = workspace_box(sc, task.told if task is not None else make_part(sc), s.workspace_margin) \
+        if sc.robot.plant != "axis" else None
+    return SafetyLimits(
+        Ts=sc.run.Ts, F_d=F_d, force_max=min(caps), clamp_fraction=s.clamp_fraction, speed_max=s.speed_max,
+        accel_max=s.accel_max, tcp_speed_max=s.tcp_speed_max, box=box, contact_lost_max=s.contact_lost_max,
+        contact_level=s.contact_level, stale_periods=s.stale_periods, frozen_periods=s.frozen_periods,
+        spike_max=s.spike_max, spike_periods=s.spike_periods, overruns_max=s.overruns_max,
+        sensor_range=sc.sensor.range, retreat_speed=s.retreat_speed, retreat_distance=s.retreat_distance)
+
+
+def _tool_axis(task: PolishingTask) -> tuple[float, float, float]:
+    _, n = task.frame(0.0)
+    return (-n[0], -n[1], -n[2])
+
+
+def check_before_moving(sc: Any, task: PolishingTask, backend: Any) -> dict[str, Any]:
+    """Refuse, in one line (ScenarioError, exit 2), a run that must not start: an F_d beyond what
+    the arm can press or the sensor can read, and a loop the stability analysis (with the arm's
+    servo measured by a step test) calls unstable, unless ``safety.allow_unstable``. Returns the
+    check's figures for the run's JSON."""
+    F_d = sc.controller.F_d
+    out: dict[str, Any] = {}
+    cap = None
+    if isinstance(backend, MujocoArm):  # measured on a copy at the start pose: the run's arm stays as it is
+        copy = MujocoArm(backend.cfg)
+        saturate_servos(copy, sc.faults.servo_saturation)  # the arm as it will run
+        copy.start()
+        cap = press_capability(copy, _tool_axis(task))
+    if cap is not None:
+        out["press_capability"] = cap[0] if math.isfinite(cap[0]) else None
+        if F_d >= cap[0]:
+            raise ScenarioError(f"scenario error: controller.F_d = {F_d:g} N: beyond what this arm can press "
+                                f"along the tool at the start pose, {cap[0]:.4g} N ({cap[1]})")
+    if isinstance(backend, MujocoArm):  # a simulated arm here: its servo can be measured on a copy
+        why, rep = loop_verdict(sc)
+        out["stable"] = bool(rep.get("stable"))
+        out["B_r_min"], out["B_r_max"] = rep.get("B_r_min"), rep.get("B_r_max")
+        out["servo_measured"] = rep.get("servo_measured")
+        if why is not None and not sc.safety.allow_unstable:
+            raise ScenarioError(f"stability check: {why}; set safety.allow_unstable = true to run it anyway "
+                                "(the supervisor then stops it)")
+        out["allowed_unstable"] = why is not None
+    return out
+
+
+def fault_config(sc: Any) -> FaultConfig:
+    """The faults of a scenario's ``[faults]`` (all off by default)."""
+    return FaultConfig(**sc.faults.model_dump())
+
+
+def with_faults(sc: Any, backend: Any) -> Any:
+    """``backend`` with the scenario's faults: its servos saturated (a simulated arm), and wrapped
+    in :class:`~forcetrack.safety.faults.FaultyBackend` where a fault acts on the link or the sensor."""
+    fc = fault_config(sc)
+    if fc.servo_saturation < 1.0:
+        saturate_servos(backend, fc.servo_saturation)
+    return FaultyBackend(backend, fc) if fc.on_link else backend
 
 
 def control_spec(sc: Any) -> ControlSpec:

@@ -48,11 +48,14 @@ from ..io.results import ARM_COLUMNS as LOG_COLUMNS
 from ..io.results import ARM_UNITS as LOG_UNITS
 from ..laws import Reference
 from ..sensing import Tare
+from ..safety.supervisor import Supervisor
 from ..task.polishing import PHASES, PolishingTask
 from .clocks import PeriodStats, SimClock, period_metrics
 
 __all__ = ["ControlSpec", "LoopOutcome", "run_task", "LOG_COLUMNS", "LOG_UNITS"]
 
+#: how many times the settle lifts a sagging arm's command before it stops the run
+SAG_LIFTS = 5
 #: the phases' indices in ``PHASES`` (the loop compares integers)
 SETTLE, APPROACH, DWELL, TRACK, RETREAT = (PHASES.index(name) for name in
                                            ("settle", "approach", "dwell", "track", "retreat"))
@@ -78,6 +81,9 @@ class ControlSpec:
     settling_band: float
     tare: bool = True
     shape: tuple[int, ...] = ()
+    #: the supervisor's limits (``safety.supervisor.SafetyLimits``); None: only a non-finite
+    #: command is refused (the axis batch, a model study)
+    safety: Any = None
 
 
 @dataclass
@@ -92,6 +98,9 @@ class LoopOutcome:
     stopped: str | None = None
     link: dict[str, Any] = field(default_factory=dict)
     raw: dict[str, Any] = field(default_factory=dict)
+    #: the supervisor's verdict: {"stopped": bool, the trip's rule, t, value, limit, unit, action
+    #: and reason if one tripped, "clamps", "spikes_rejected", "limits"}; {} without a supervisor
+    safety: dict[str, Any] = field(default_factory=dict)
 
 
 _F64 = np.dtype(np.float64)
@@ -172,19 +181,29 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
     law_step, update = law.step, acc.update
     exchange = backend.exchange
     shaped = ctl.shape != ()
+    sup = Supervisor(ctl.safety) if ctl.safety is not None else None
+    guard = sup is not None  # checks on (off in a safety retreat)
+    rescue = False  # a safety retreat is under way
+    contact_F = ctl.safety.contact_level * F_d if sup is not None else 0.0
+    min_clear, lifts = 0.5 * times.start_gap, 0  # the clearance the tare needs, m
+    F_max_seen: Any = -math.inf
+    wall_clock = getattr(clock, "kind", "") == "wall"  # the loop keeps the period itself: late periods count
     record_periods = type(clock) is not SimClock  # a sim clock's periods are all zeros: no metrics
     timed = record_periods or want_rows  # SimClock.wait() returns zeros and does nothing else
     try:
         st = backend.start()
         if ref_at is not None:
             ref = ref_at(st.t)
-        X_cmd = task.start_command(st)
+        X_cmd = X_hold = task.start_command(st)
         state = law.init(p, X_cmd, ref)
         fstate = signal.chain_init(filt, sense(st))
         clock.start()
         while k < max_steps:
             pt, n = p_n
             F_meas = sense(st)
+            F_raw = F_meas  # the force rules see every reading, a rejected spike too
+            if guard:
+                F_meas = sup.reading(st.t, F_meas, st.wrench, F_meas - zero > contact_F)
             F_read = F_meas - zero
             if stages:
                 F_ctrl, fstate = chain_step(filt, fstate, F_read)
@@ -197,7 +216,17 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
                 if tau >= path_duration:
                     phase, t_phase, retreat_from = RETREAT, 0.0, X_cmd
             elif phase == SETTLE:
-                if use_tare and t_phase >= tare_from:
+                X_cmd = X_hold  # (the supervisor ramps a lift to it)
+                if guard and t_phase >= tare_from and X_a > -min_clear:
+                    # the tool hangs within half the gap of the told surface (the arm sags): no tare
+                    # there; lift the command by the sag and settle again, or stop
+                    lifts += 1
+                    if lifts > SAG_LIFTS:
+                        sup.clearance(st.t, -X_a, min_clear)
+                    else:
+                        X_hold -= X_a + times.start_gap
+                        t_phase, tare = -Ts, Tare()
+                elif use_tare and t_phase >= tare_from:
                     tare.add(F_meas)
                 if t_phase >= settle:
                     zero = tare.zero
@@ -216,20 +245,42 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
                 X_cmd -= step_app
                 if retreat_from - X_cmd >= retreat:
                     break
+            F_m = st.F_true
+            if type(F_m) is not np.ndarray and F_m != F_m:  # a robot: the measured force
+                F_m = F_read
+            if shaped:
+                F_max_seen = np.maximum(F_max_seen, F_m)
+            elif F_m > F_max_seen:
+                F_max_seen = F_m
             if phase != RETREAT:
-                F_m = st.F_true
-                if type(F_m) is not np.ndarray and F_m != F_m:  # a robot: the measured force
-                    F_m = F_read
                 update(st.t, F_m, phase == TRACK and (steady_from is None or st.t >= steady_from - 1e-12))
+            if guard:  # the supervisor: the force, the command along the normal, then its target
+                sup.force(st.t, F_raw - zero, phase == TRACK)
+                X_cmd = sup.command(st.t, float(X_cmd))
             p_n = frame(tau)
             target = target_of(p_n[0], p_n[1], X_cmd if shaped else float(X_cmd))
-            if not _finite(target):
+            if guard:
+                sup.target(st.t, target.pos)
+                if sup.trip is not None:
+                    if sup.trip.action != "retreat":
+                        stopped = sup.trip.message
+                        break
+                    # retreat along the normal from where the tool is, at the safe speed, then stop
+                    guard, rescue = False, True
+                    phase, t_phase = RETREAT, 0.0
+                    retreat_from = min(float(X_cmd), X_a) if X_a == X_a else float(X_cmd)
+                    X_cmd = retreat_from - ctl.safety.retreat_speed * Ts
+                    step_app, retreat = ctl.safety.retreat_speed * Ts, ctl.safety.retreat_distance
+                    target = target_of(p_n[0], p_n[1], X_cmd)
+            elif not rescue and not _finite(target):
                 stopped = f"command: the law's command X_t = {_show(X_cmd)} at t = {st.t:.4f} s is not finite"
                 break
             if timed:
                 start, compute, late = clock.wait()
                 if record_periods:
                     periods.add(start, compute, late)
+                    if guard and wall_clock:
+                        sup.late(st.t, late)
             if want_rows:
                 K = law.stiffness_estimate(state)
                 row = {"t": st.t, "phase": float(phase), "tau": tau,
@@ -257,6 +308,8 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
         pass
     except SafetyStop as exc:
         stopped = str(exc)
+        if sup is not None:
+            sup.link(st.t if st is not None else 0.0, stopped)
     finally:  # the robot still, whatever happened; a failure here must not hide the first one
         for what, leave in (("hold", backend.hold), ("close", backend.close), ("clock close", clock.close)):
             try:
@@ -265,15 +318,28 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
                 print(f"forcetrack: warning: {what}() failed: {type(exc).__name__}: {exc}", file=sys.stderr)
     wall = time.perf_counter() - t_wall
     t_end = st.t if st is not None else 0.0
+    if rescue and stopped is None:  # the safety retreat is done: the run ends on the trip
+        stopped = sup.trip.message
     raw = acc.result(law.stiffness_estimate(state))
     m: dict[str, Any] = {key: to_json_value(v) for key, v in raw.items()} if not shaped else dict(raw)
+    m["force_true_max"] = (to_json_value(F_max_seen) if F_max_seen != -math.inf else None) if not shaped \
+        else np.where(np.isfinite(F_max_seen), F_max_seen, np.nan)
     m["real_time_factor"] = t_end / wall if wall > 0 else None
     m.update(period_metrics(periods, Ts))
     link = backend.stats()
     for key in ("packets_lost", "latency_p99"):
         if key in link:
             m[key] = link[key]
-    out = LoopOutcome(m, rows, t_end, wall, stopped, link, raw)
+    verdict: dict[str, Any] = {}
+    if sup is not None:
+        verdict = sup.trip.as_dict() if sup.trip is not None else {"stopped": stopped is not None}
+        if stopped is not None and sup.trip is None:
+            verdict["reason"] = stopped
+        verdict.update(sup.counts)
+        verdict["limits"] = ctl.safety.describe()
+    raw["force_true_max"] = m["force_true_max"] if shaped else np.asarray(
+        np.nan if m["force_true_max"] is None else m["force_true_max"])
+    out = LoopOutcome(m, rows, t_end, wall, stopped, link, raw, verdict)
     if stopped is not None:
         raise SafetyStop(f"safety stop at t = {t_end:.3f} s: {stopped}", partial=out)
     return out

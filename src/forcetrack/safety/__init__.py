@@ -1,0 +1,6 @@
+"""Safety: the supervisor's rules between the law and every robot (``supervisor``), the check before
+moving (``check``), and the faults a test can inject (``faults``). See docs/safety.md."""
+
+from .supervisor import RULES, Rule, SafetyLimits, Supervisor, Trip
+
+__all__ = ["RULES", "Rule", "SafetyLimits", "Supervisor", "Trip"]
