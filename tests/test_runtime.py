@@ -280,7 +280,8 @@ def test_a_non_finite_axis_command_stops_the_batch_with_its_metrics_and_trace(mo
     part = info.value.partial
     assert part.safety["stopped"] and part.safety["t"] == pytest.approx(100 * 0.002)
     assert part.trace.t.shape == (100, 2) and np.all(np.isfinite(part.trace.X_t))  # rows to the stop
-    assert np.all(np.isfinite(part.metrics["force_error_max"]))
+    assert np.all(np.isfinite(part.metrics["force_true_max"]))  # the force seen up to the stop
+    assert np.all(np.isnan(part.metrics["force_error_max"]))  # stopped before its steady window: undefined
 
 
 def test_the_cli_exits_3_on_an_axis_safety_stop_and_keeps_the_log(monkeypatch, tmp_path, capsys):

@@ -157,3 +157,22 @@ def test_the_client_killed_leaves_the_arm_held_still(tmp_path):
     err = srv.stop()
     assert np.linalg.norm(b.tcp_pos - a.tcp_pos) < 1e-4  # still, within 0.1 mm
     assert "watchdog_trips" in err and "watchdog_trips 0" not in err
+
+
+def test_packet_loss_on_the_link_keeps_tracking():
+    """`forcetrack serve` with [faults] packet_loss = 0.1: a tenth of the commands and of the
+    states lost on the robot's side of the link (a lost state is sent again, stale); the client
+    keeps tracking under its supervisor."""
+    calm = ["--set", "robot.watchdog_periods=50"]
+    server = Server("--set", "faults.packet_loss=0.1", *calm, duration=60.0)
+    try:
+        sc = ft.load_scenario("paper-ur5e-curved", {**OV, "robot.watchdog_periods": 50})
+        try:
+            res = simulate_arm(sc, backend=UdpBackend(server.url, Ts=sc.run.Ts, watchdog_periods=50))
+        except SafetyStop as exc:
+            raise AssertionError(f"stopped: {exc}") from None
+    finally:
+        err = server.stop()
+    assert res.metrics["force_error_max"] <= 2.0, res.metrics
+    assert res.metrics["force_true_max"] is None or res.metrics["force_true_max"] < 1.2 * 25.0
+    assert not res.safety["stopped"] and "served:" in err

@@ -117,12 +117,14 @@ class MetricsAccumulator:
         overshoot = np.where(contacted, np.maximum(self._overshoot, 0.0), np.nan)
         k = np.full(self._sumsq.shape, np.nan) if stiffness_estimate is None else \
             np.broadcast_to(np.asarray(stiffness_estimate, float), self._sumsq.shape)
+        none = self._nss == 0  # no steady-state sample (a run stopped before its window): undefined
+        rms = np.full(self._sumsq.shape, np.nan) if none else np.sqrt(self._sumsq / n)
         return {
-            "force_error_rms": np.sqrt(self._sumsq / n),
-            "force_error_max": self._absmax.copy(),
+            "force_error_rms": rms,
+            "force_error_max": np.full(self._sumsq.shape, np.nan) if none else self._absmax.copy(),
             "force_overshoot": overshoot,
             "settling_time": settle,
-            "contact_loss_fraction": self._nloss / n,
+            "contact_loss_fraction": np.full(self._sumsq.shape, np.nan) if none else self._nloss / n,
             "stiffness_estimate": k,
             "first_contact_time": self._t_contact.copy(),
         }

@@ -137,6 +137,18 @@ PAPER_GAINS_SAFETY = {"safety.allow_unstable": True, "safety.force_max": 100.0, 
                       "safety.speed_max": 5.0, "safety.accel_max": 1e4, "safety.tcp_speed_max": 5.0}
 
 
+#: the damping of the default arm scenarios (stable by the check on both parts)
+DEFAULT_B_R = 130.0
+
+
+def check_limits(part: str) -> float:
+    """The smallest stable B_r (N s/m) the check before moving finds for ``part``'s arm and contact,
+    at the paper's gains otherwise (its servo measured by a step test)."""
+    from ..safety.check import measured_stability
+
+    return float(measured_stability(section5_scenario(part, K_R_SET[0]))["B_r_min"])
+
+
 def section5_scenario(part: str, K_r: float, B_r: float = B_R_PAPER, *, quick: bool = False,
                       duration: float | None = None) -> Scenario:
     """The Sect. 5 scenario of ``part`` (``"curved"`` / ``"complex"``) from the packaged example,
@@ -681,6 +693,13 @@ def _markdown(res: Section5Result, repro_path: Path) -> str:
       "B_e, but different contact models. The 1-D loop analysis below predicts instability at B_r = 40 for both "
       "stiffnesses, which the penalty (spring-damper) contact of the freeform part shows; MuJoCo's soft contact "
       "on the cylinder is evidently more damped than its nominal solref suggests (not measured here: doubtful).")
+    lim = {part: check_limits(part) for part in PARTS}
+    a(f"- The check before moving (docs/safety.md: the loop's stability with the arm's servo measured by a step "
+      f"test) refuses the paper's B_r = {B_R_PAPER:g} N s/m on both parts of this arm: the smallest stable B_r is "
+      f"{lim['curved']:.3g} N s/m on the curved part and {lim['complex']:.3g} N s/m on the freeform one (conservative "
+      f"on the curved part, which tracks at {B_R_PAPER:g} here). The runs above allow it, with the supervisor's limits "
+      f"opened (`PAPER_GAINS_SAFETY`), to show what the paper's gains do; the default scenarios "
+      f"(`forcetrack run`, `--workpiece complex`) use B_r = {DEFAULT_B_R:g} N s/m, inside both limits.")
     kst = [res.runs[('curved', k, B_R_PAPER)].metrics.get('stiffness_estimate') for k in K_R_SET]
     a(f"- Stiffness: the paper reports 8500 / 9000 N/m (Table 2) as identified online; here they are **inputs** "
       f"(the parts' true contact stiffness). Eq. 22 with X_d = X_e + F_d / K_e_nominal returns |K*_e| = "

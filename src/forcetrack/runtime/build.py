@@ -129,6 +129,11 @@ def _tool_axis(task: PolishingTask) -> tuple[float, float, float]:
     return (-n[0], -n[1], -n[2])
 
 
+#: an arm may sag at most this fraction of the start gap: the settle lifts it, but it must not touch first
+#: (it falls through the gap in the first tens of milliseconds, before any command can act)
+SAG_FRACTION = 1.0
+
+
 def check_before_moving(sc: Any, task: PolishingTask, backend: Any) -> dict[str, Any]:
     """Refuse, in one line (ScenarioError, exit 2), a run that must not start: an F_d beyond what
     the arm can press or the sensor can read, and a loop the stability analysis (with the arm's
@@ -155,6 +160,12 @@ def check_before_moving(sc: Any, task: PolishingTask, backend: Any) -> dict[str,
         if why is not None and not sc.safety.allow_unstable:
             raise ScenarioError(f"stability check: {why}; set safety.allow_unstable = true to run it anyway "
                                 "(the supervisor then stops it)")
+        sag = (rep.get("servo_measured") or {}).get("sag")
+        gap = sc.robot.start_gap
+        if sag is not None and sag > SAG_FRACTION * gap:
+            raise ScenarioError(f"scenario error: robot.start_gap = {gap:g} m: the arm sags {1e3 * sag:.3g} mm under "
+                                f"the tool (measured), so it would touch the part before the settle can lift it; "
+                                f"give robot.start_gap > {sag / SAG_FRACTION:.3g} m")
         out["allowed_unstable"] = why is not None
     return out
 

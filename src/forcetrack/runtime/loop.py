@@ -201,7 +201,6 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
         while k < max_steps:
             pt, n = p_n
             F_meas = sense(st)
-            F_raw = F_meas  # the force rules see every reading, a rejected spike too
             if guard:
                 F_meas = sup.reading(st.t, F_meas, st.wrench, F_meas - zero > contact_F)
             F_read = F_meas - zero
@@ -255,7 +254,7 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
             if phase != RETREAT:
                 update(st.t, F_m, phase == TRACK and (steady_from is None or st.t >= steady_from - 1e-12))
             if guard:  # the supervisor: the force, the command along the normal, then its target
-                sup.force(st.t, F_raw - zero, phase == TRACK)
+                sup.force(st.t, F_read, phase == TRACK)  # (a fast true rise is spikes in a row: a retreat)
                 X_cmd = sup.command(st.t, float(X_cmd))
             p_n = frame(tau)
             target = target_of(p_n[0], p_n[1], X_cmd if shaped else float(X_cmd))
