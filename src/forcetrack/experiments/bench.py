@@ -520,7 +520,13 @@ def write_benchmarks_md(res: BenchResult, path: str | Path, command: str) -> Pat
            "ran on every scenario in the same runs, with the parameters tuned by "
            f"`{COMMANDS.get(res.plant, COMMAND)}` on a separate tuning set "
            f"(`{res.tuned_file or packaged_tuned_file(res.plant)}`). Metrics are on the "
-           "true contact force over the steady-state window (docs/json.md).", "",
+           "true contact force over the steady-state window (docs/json.md)."
+           + (" Every arm run goes through the safety supervisor (docs/safety.md), with the check before "
+              "moving allowed (`safety.allow_unstable = true`: the comparison shows what each law does at its "
+              "tuned gains); runs it stopped: "
+              + (", ".join(f"`{r['scenario']}` / `{r['law']}` ({r['safety_stop']['rule']})"
+                           for r in res.results if r.get("safety_stop")) or "none")
+              + " (the JSON's `safety_stop`)." if res.plant != "axis" else ""), "",
            "## Scenarios", "", "| scenario | what | told wrongly | published |", "|---|---|---|---|"]
     for s in scen:
         bs = cat[s]
