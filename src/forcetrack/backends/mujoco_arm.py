@@ -34,7 +34,7 @@ import numpy as np
 from numpy.random import default_rng  # loaded with the backend (numpy imports it lazily), not in start()
 
 from ..plants.arm_model import PART_CONAFFINITY, PART_CONTYPE, ArmModel, ToolNames, ToolSpec, build_arm
-from ..plants.ik import ik_step, solve_ik
+from ..plants.ik import ik_stepper, solve_ik
 from ..plants.parts import Part, PenaltyContact
 from ..plants.sensor import Sensor
 from ..plants.ur5e import HOME_Q
@@ -93,6 +93,7 @@ _mat2quat = mujoco.mju_mat2Quat
 _new_tuple = tuple.__new__
 _quat2mat, _mj_step = mujoco.mju_quat2Mat, mujoco.mj_step
 _contact_force = mujoco.mj_contactForce
+_sin = math.sin
 
 
 def _only_pair(m: mujoco.MjModel, g1: int, g2: int) -> bool:
@@ -162,7 +163,6 @@ class MujocoArm:
         self.max_dq = JOINT_SPEED * cfg.Ts
         self.mass = cfg.tool.mass
         self._buf6 = np.zeros(6)
-        self._R = np.empty(9)
         self._k = 0
         self._F_true = 0.0
         self._closed = False
@@ -186,11 +186,18 @@ class MujocoArm:
         self._ctrl = (d.ctrl[int(ids[0]):int(ids[0]) + ids.size]
                       if ids.size and bool(np.all(np.diff(ids) == 1)) else None)
         self._gear = np.asarray(arm.actuator_gear, dtype=float)
+        self._unit_gear = bool(np.all(self._gear == 1.0))
         self._dt = float(m.opt.timestep)  # set above; m.opt.timestep costs ~0.3 us a read
-        self._R33 = self._R.reshape(3, 3)
         # on the curved part: every contact MuJoCo can make is the pad's on the part, so
         # contact_force() need not look at the contacts' geoms
         self._pad_part_only = self.penalty is None and _only_pair(m, self.pad_geom, self.part_geom)
+        # the IK step with its settings fixed (ik_step's arithmetic, its checks made once), and
+        # buffers for the target's rotation
+        self._ik = ik_stepper(self.arm, self.arm.scratch, self.damping, self.max_dq)
+        self._R, self._qt = np.empty(9), np.empty(4)
+        # on the curved part the tool force is the vibration alone: exchange() writes it out in its
+        # substep loop (unless a subclass, a recorder, overrides _apply_forces)
+        self._vibration_only = self.penalty is None and type(self)._apply_forces is MujocoArm._apply_forces
 
     # -- the model ------------------------------------------------------------------------------
     def _add_part(self, spec: mujoco.MjSpec) -> None:
@@ -254,31 +261,46 @@ class MujocoArm:
             q_in = self.q_cmd if self._hold_q is None else self._hold_q
         else:
             self._hold_q = None
-            _quat2mat(self._R, target.quat)
-            self.q_cmd = ik_step(self.arm, None, self.q_cmd, target.pos, self._R33, self.damping,
-                                 self.max_dq)
+            # the IK is given the target's rotation matrix as ik_step's quaternion of it (the
+            # round trip rounds, so it is kept)
+            R, qt = self._R, self._qt
+            _quat2mat(R, target.quat)
+            _mat2quat(qt, R)
+            self.q_cmd = q_in = self._ik(self.q_cmd, target.pos, qt)
             if self.delay:
-                self._buf.append(self.q_cmd)
+                self._buf.append(q_in)
                 q_in = self._buf.pop(0)
-            else:
-                q_in = self.q_cmd
-        m, d, arm = self.model, self.data, self.arm
-        tb = arm.tool_body
+        m, d = self.model, self.data
         if self._srv is None:  # the joint position servos follow the IK's targets directly
-            if self._ctrl is not None:  # gear * q into a view of ctrl (the same products)
-                np.multiply(self._gear, q_in, out=self._ctrl)
-            else:
-                d.ctrl[arm.actuator_ids] = arm.actuator_gear * q_in
+            ctrl = self._ctrl
+            if ctrl is None:
+                d.ctrl[self.arm.actuator_ids] = self.arm.actuator_gear * q_in
+            elif self._unit_gear:  # gear 1 (the UR5e's): gear * q is q, copied into a view of ctrl
+                ctrl[:] = q_in
+            else:  # gear * q into a view of ctrl (the same products)
+                np.multiply(self._gear, q_in, ctrl)
             n, dt = self.n_sub, self._dt
             k0 = self._k * n
-            for i in range(n):
-                self._apply_forces((k0 + i) * dt, tb)
-                _mj_step(m, d)
+            if self._vibration_only:  # _apply_forces(), written out (the same arithmetic)
+                xf, zx, omega = self._xf, self._tcp_xmat, self.omega
+                v1, v2 = self.vib
+                for i in range(n):
+                    w = omega * ((k0 + i) * dt)
+                    fv = v1 * _sin(w) + v2 * _sin(2.0 * w + 0.5)
+                    z = zx.tolist()  # the tool axis (world) is its column 2
+                    xf[0], xf[1], xf[2], xf[3], xf[4], xf[5] = fv * z[2], fv * z[5], fv * z[8], 0.0, 0.0, 0.0
+                    _mj_step(m, d)
+            else:
+                tb = self._tb
+                for i in range(n):
+                    self._apply_forces((k0 + i) * dt, tb)
+                    _mj_step(m, d)
         else:  # UR's servoJ (lookahead_time, gain) turns them into setpoints each physics step
+            arm = self.arm
             for i in range(self.n_sub):
                 q_set, self._srv = ur_servo.step(self.cfg.servo, self._srv, q_in, m.opt.timestep)
                 d.ctrl[arm.actuator_ids] = arm.actuator_gear * q_set
-                self._apply_forces((self._k * self.n_sub + i) * m.opt.timestep, tb)
+                self._apply_forces((self._k * self.n_sub + i) * m.opt.timestep, arm.tool_body)
                 mujoco.mj_step(m, d)
         self._k += 1
         return self._state(self._k * self.Ts)

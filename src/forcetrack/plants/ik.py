@@ -16,14 +16,15 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any, Callable
 
 import mujoco
 import numpy as np
 
 from .arm_model import ArmModel
 
-__all__ = ["dls_step", "pose_error", "ik_step", "solve_ik", "benchmark_ik_step", "DEFAULT_DAMPING",
-           "DEFAULT_MAX_DQ"]
+__all__ = ["dls_step", "pose_error", "ik_step", "ik_stepper", "solve_ik", "benchmark_ik_step",
+           "DEFAULT_DAMPING", "DEFAULT_MAX_DQ"]
 
 #: lambda of the DLS step (m for the linear rows, rad for the angular: one number for both).
 DEFAULT_DAMPING = 1e-2
@@ -193,6 +194,75 @@ def ik_step(arm: ArmModel, data: mujoco.MjData | None, q, target_pos, target_rot
             np.maximum(q_new, w.lo, out=q_new)
             np.minimum(q_new, w.hi, out=q_new)
     return q_new
+
+
+def ik_stepper(arm: ArmModel, data: mujoco.MjData | None = None, damping: float = DEFAULT_DAMPING,
+               max_dq: float = DEFAULT_MAX_DQ) -> Callable[[np.ndarray, Any, Any], np.ndarray]:
+    """``ik_step`` with its settings fixed, for a control loop: ``step(q, target_pos, target_quat)``
+    returns what ``ik_step(arm, data, q, target_pos, R, damping, max_dq)`` does, bit for bit, where
+    target_quat (a float64 array: w, x, y, z) is ``mju_mat2Quat`` of R.
+
+    ik_step's checks and conversions are made here, once: max_dq is one float and the gain 1, the
+    buffers and the views into data are the step's own (data: a scratch MjData of arm.model, None:
+    ``arm.scratch``), read from the closure. Taking the quaternion saves ik_step's conversion of R
+    (and the caller's of its quaternion into R).
+    """
+    if data is None:
+        data = arm.scratch
+    w = _Work(arm)  # its own buffers: a step never shares them with ik_step's
+    m, site = arm.model, arm.tcp_site
+    xpos, xmat = data.site_xpos[site], data.site_xmat[site]
+    qslice = w.qslice
+    qpos = data.qpos[qslice] if isinstance(qslice, slice) else None  # a view
+    jac, jacp, jacr, A, A_flat, eye_flat = w.jac, w.jacp, w.jacr, w.A, w.A_flat, w.eye_flat
+    err, err_p, err_r, qc, qcn, qe, y, dq = w.err, w.err_p, w.err_r, w.qc, w.qcn, w.qe, w.y, w.dq
+    J = jac if w.all_dofs else None
+    dof_adr = arm.dof_adr
+    damping = float(damping)
+    damping2 = damping * damping
+    max_dq = float(max_dq)
+    clip, (inner_lo, inner_hi), lo, hi = w.clip, w.inner, w.lo, w.hi
+
+    def step(q: np.ndarray, target_pos: Any, target_quat: Any) -> np.ndarray:
+        # ik_step from its kinematics on (the same calls in the same order)
+        if qpos is not None:
+            qpos[:] = q
+        else:
+            data.qpos[qslice] = q
+        _fwd_kinematics(m, data)
+        _sub3(err_p, target_pos, xpos)  # p_t - p
+        _mat2quat(qc, xmat)
+        _neg_quat(qcn, qc)
+        _mul_quat(qe, target_quat, qcn)  # R_t R^T as a quaternion
+        _quat2vel(err_r, qe, 1.0)  # its rotation vector, angle in (-pi, pi]
+        _jac_site(m, data, jacp, jacr, site)
+        Jd = J if J is not None else np.ascontiguousarray(jac[:, dof_adr])
+        _mul_mat_mat_t(A, Jd, Jd)
+        _add_to_scl(A_flat, eye_flat, damping2)
+        _chol_factor(A, 0.0)
+        _chol_solve(y, A, err)
+        _mul_mat_t_vec(dq, Jd, y)
+        # ik_step's tests, each entry compared in a loop first: min() and max() of a short list
+        # cost more than the loop, and where every entry passes, ik_step's test passes too
+        d = dq.tolist()
+        for v in d:
+            if not -max_dq <= v <= max_dq:  # one out of bounds, or NaN: ik_step's test itself
+                big = max(-min(d), max(d))  # max |dq_i|
+                if big > max_dq:
+                    _scl(dq, dq, max_dq / big)
+                break
+        q_new = dq + q
+        if clip:
+            for v in q_new.tolist():
+                # one entry out of every joint's range, or NaN: the clip (which keeps the entries
+                # in their ranges and NaNs as they are: the result ik_step gives, clip or not)
+                if not inner_lo <= v <= inner_hi:
+                    np.maximum(q_new, lo, out=q_new)
+                    np.minimum(q_new, hi, out=q_new)
+                    break
+        return q_new
+
+    return step
 
 
 def solve_ik(arm: ArmModel, target_pos, target_rot, q0, tol: float = 1e-6, iters: int = 100,

@@ -65,10 +65,7 @@ def _mat2quat() -> Any:
 
 _MAT2QUAT: Any = None
 _new_tuple = tuple.__new__
-
-
-def _sign(x: float) -> float:
-    return math.copysign(1.0, x)
+_copysign = math.copysign
 
 
 def _cross(a: Any, b: Any) -> tuple[float, float, float]:
@@ -87,6 +84,7 @@ class PolishingTask:
         self._quat = np.empty(4)
         self._R9 = np.empty(9)
         self._last_q: tuple[Any, Any, Any, Any] = (math.nan, math.nan, math.nan, None)  # n and its quaternion
+        self._last_n: Any = None  # the normal of the last target, if a tuple (frame()'s)
         self._last: tuple[float, Any] = (math.nan, None)
         self._place = (told._cs[0], told._cs[1], told.position)  # type: ignore[attr-defined]
 
@@ -128,9 +126,13 @@ class PolishingTask:
         # pose(), on floats into a reused buffer for the quaternion (the same arithmetic)
         n0, n1, n2 = n[0], n[1], n[2]
         l0, l1, l2, q_last = self._last_q
-        if n0 == l0 and n1 == l1 and n2 == l2 and (n0 or _sign(n0) == _sign(l0)) and \
-                (n1 or _sign(n1) == _sign(l1)) and (n2 or _sign(n2) == _sign(l2)):
-            quat = q_last.copy()  # the same normal to the bit (a zero's sign too): the same quaternion
+        same = n is self._last_n  # frame()'s own tuple again: the path holds still
+        if not same and n0 == l0 and n1 == l1 and n2 == l2:  # the same normal to the bit (a zero's sign too)?
+            cs = _copysign
+            same = ((n0 or cs(1.0, n0) == cs(1.0, l0)) and (n1 or cs(1.0, n1) == cs(1.0, l1))
+                    and (n2 or cs(1.0, n2) == cs(1.0, l2)))
+        if same:  # the same quaternion
+            quat = q_last.copy()
         else:
             z0, z1, z2 = -n0, -n1, -n2
             ex = self._ex
@@ -143,6 +145,7 @@ class PolishingTask:
             quat = np.empty(4)
             (_MAT2QUAT or _mat2quat())(quat, R9)
             self._last_q = (n0, n1, n2, quat.copy())
+        self._last_n = n if type(n) is tuple else None  # a tuple cannot have changed since
         pos = np.empty(3)
         pos[0], pos[1], pos[2] = p[0] - X * n0, p[1] - X * n1, p[2] - X * n2
         return _new_tuple(PoseTarget, (pos, quat))  # PoseTarget(pos, quat), without its Python __new__
