@@ -318,7 +318,7 @@ def _law_linearizations(sp: _Spec) -> tuple[LawLinearization, ...]:
     replaced through the law's ``params``. A law without one, or that refuses this configuration,
     raises NotLinearizable (a ForcetrackError: one line, exit code 2 in the CLI): no other law is
     analysed in its place."""
-    from ..run import law_params
+    from ..laws import law_params
 
     law = sp.law
     fn = getattr(law, "linearize", None)
