@@ -37,7 +37,10 @@ PARTS = (("curved", "paper-ur5e-curved"), ("complex", "paper-ur5e-complex"))
 
 
 class _Recording(MujocoArm):
-    """The simulated arm, recording the physics' inputs of every step (servo targets, tool force)."""
+    """The simulated arm, recording the physics' inputs of every step (servo targets, tool force).
+
+    Overriding _apply_forces makes the arm call it each substep instead of its written-out
+    vibration force (the same run to the bit: tests/test_arm_speed_equal.py)."""
 
     def start(self):  # type: ignore[no-untyped-def]
         self.inputs: list[tuple[np.ndarray, np.ndarray]] = []

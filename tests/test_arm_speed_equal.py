@@ -1,6 +1,7 @@
 """The arm loop's fast paths give what the general code gives, bit for bit: the fixed-settings IK
 step (``ik_stepper``) against ``ik_step``, the MuJoCo arm's written-out substep loop against its
-``_apply_forces`` path, and the task's cached target quaternion against the pose."""
+``_apply_forces`` path, the task's cached target quaternion against the pose, and the sensor's
+scalar reader against ``Sensor.read``."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import pytest
 from forcetrack.backends.mujoco_arm import MujocoArm, mat_to_quat
 from forcetrack.plants.arm_model import build_arm
 from forcetrack.plants.ik import ik_step, ik_stepper
+from forcetrack.plants.sensor import Sensor
 from forcetrack.plants.ur5e import HOME_Q
 from forcetrack.runtime.build import make_task, mujoco_config
 from forcetrack.scenario import load_builtin_scenario
@@ -129,6 +131,23 @@ def test_the_arms_written_out_substeps_are_its_general_path():
     assert touched > 500  # in contact, the force from MuJoCo's contact
 
 
+def test_the_arms_ik_is_ik_step_on_the_tasks_rotation():
+    """The arm's IK takes the target's quaternion: the step ik_step takes for the task's rotation
+    matrix itself (not for the matrix of its quaternion, which rounds)."""
+    sc = load_builtin_scenario("paper-ur5e-curved")
+    task = make_task(sc)
+    arm = MujocoArm(mujoco_config(sc, task))
+    q = arm.start().q
+    for k in range(200):
+        p, n = task.frame(0.05 * k)
+        X = 0.002 * (k % 3)
+        target = task.target(p, n, X)
+        want = ik_step(arm.arm, None, q, target.pos, task.pose(p, n, X)[1], arm.damping, arm.max_dq)
+        got = arm._ik(q, target.pos, target.quat)
+        assert _same(got, want)
+        q = got
+
+
 def test_the_tasks_cached_quaternion_is_the_poses():
     sc = load_builtin_scenario("paper-ur5e-curved")
     task = make_task(sc)
@@ -154,3 +173,16 @@ def test_the_tasks_cached_quaternion_is_the_poses():
         t = task.target(p, n, 0.003)
         pos, R = task.pose(p, n, 0.003)
         assert _same(t.quat, _quat(R)) and _same(t.quat, mat_to_quat(R)) and _same(t.pos, pos)
+
+
+@pytest.mark.parametrize("accuracy, bias", [(0.0, 0.0), (0.025, 0.2)])
+def test_the_sensors_scalar_reader_is_read(accuracy, bias):
+    sensor = Sensor(noise_std=0.1, bias=bias, resolution=0.002, accuracy=accuracy)
+    sensor = sensor.with_gain_error(np.random.default_rng(1), ())
+    read = sensor.scalar_reader(np.random.default_rng(2), block=64)
+    rng = np.random.default_rng(2)  # the same stream, one draw per read()
+    forces = np.random.default_rng(3).normal(0.0, 20.0, 3000).tolist()
+    forces += [0.0, -0.0, 1e-4, -1e-4, 0.001, -0.001, 0.003, 4.5e12, -4.5e12, 1e13, 1e300, -1e300,
+               math.inf, -math.inf, math.nan]  # halves, zeros' signs, round()'s range and beyond
+    for k, F in enumerate(forces):
+        assert repr(read(F, 0.002 * k)) == repr(float(sensor.read(F, 0.002 * k, rng)))

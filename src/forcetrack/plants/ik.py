@@ -34,6 +34,7 @@ DEFAULT_MAX_DQ = 0.1
 _F64 = np.dtype(np.float64)
 # MuJoCo's routines, looked up once (the per-period step calls about fifteen of them)
 _kinematics, _fwd_kinematics, _jac_site = mujoco.mj_kinematics, mujoco.mj_fwdKinematics, mujoco.mj_jacSite
+_subtract = np.subtract
 _sub3, _mat2quat, _neg_quat, _mul_quat, _quat2vel = (mujoco.mju_sub3, mujoco.mju_mat2Quat, mujoco.mju_negQuat,
                                                      mujoco.mju_mulQuat, mujoco.mju_quat2Vel)
 _mul_mat_mat_t, _add_to_scl, _chol_factor, _chol_solve, _mul_mat_t_vec, _scl = (
@@ -221,6 +222,7 @@ def ik_stepper(arm: ArmModel, data: mujoco.MjData | None = None, damping: float 
     damping = float(damping)
     damping2 = damping * damping
     max_dq = float(max_dq)
+    neg_max_dq = -max_dq
     clip, (inner_lo, inner_hi), lo, hi = w.clip, w.inner, w.lo, w.hi
 
     def step(q: np.ndarray, target_pos: Any, target_quat: Any) -> np.ndarray:
@@ -230,7 +232,7 @@ def ik_stepper(arm: ArmModel, data: mujoco.MjData | None = None, damping: float 
         else:
             data.qpos[qslice] = q
         _fwd_kinematics(m, data)
-        _sub3(err_p, target_pos, xpos)  # p_t - p
+        _subtract(target_pos, xpos, err_p)  # p_t - p: mju_sub3's differences, by numpy (a cheaper call)
         _mat2quat(qc, xmat)
         _neg_quat(qcn, qc)
         _mul_quat(qe, target_quat, qcn)  # R_t R^T as a quaternion
@@ -242,11 +244,12 @@ def ik_stepper(arm: ArmModel, data: mujoco.MjData | None = None, damping: float 
         _chol_factor(A, 0.0)
         _chol_solve(y, A, err)
         _mul_mat_t_vec(dq, Jd, y)
-        # ik_step's tests, each entry compared in a loop first: min() and max() of a short list
-        # cost more than the loop, and where every entry passes, ik_step's test passes too
+        # ik_step's two tests, each entry compared in a loop first (min() and max() of a short
+        # list cost more than the loop): where no entry is out of bounds, ik_step's tests change
+        # nothing either (a NaN entry neither scales the step nor changes in the clip)
         d = dq.tolist()
         for v in d:
-            if not -max_dq <= v <= max_dq:  # one out of bounds, or NaN: ik_step's test itself
+            if v > max_dq or v < neg_max_dq:  # one out of bounds: ik_step's test itself
                 big = max(-min(d), max(d))  # max |dq_i|
                 if big > max_dq:
                     _scl(dq, dq, max_dq / big)
@@ -254,9 +257,7 @@ def ik_stepper(arm: ArmModel, data: mujoco.MjData | None = None, damping: float 
         q_new = dq + q
         if clip:
             for v in q_new.tolist():
-                # one entry out of every joint's range, or NaN: the clip (which keeps the entries
-                # in their ranges and NaNs as they are: the result ik_step gives, clip or not)
-                if not inner_lo <= v <= inner_hi:
+                if v < inner_lo or v > inner_hi:  # one out of every joint's range: the clip
                     np.maximum(q_new, lo, out=q_new)
                     np.minimum(q_new, hi, out=q_new)
                     break

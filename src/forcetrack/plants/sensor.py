@@ -127,14 +127,19 @@ class Sensor:
             y = (F if unit else g * F) + bias + std * z
             if quant:
                 v = y / res  # _round_to(y, res), written out
-                try:
-                    r = round(v)
-                except (OverflowError, ValueError):
-                    return v * res
-                return r * res if r else math.copysign(0.0, v) * res
+                if -_TWO51 < v < _TWO51:  # rint(v) in two additions, as _round_to gives it
+                    r = (v + _RINT) - _RINT
+                    return r * res if r else math.copysign(0.0, v) * res
+                return _round_to(y, res)
             return y
 
         return read
+
+
+#: |v| < 2^51: v + 1.5 * 2^52 lies in [2^52, 2^53), where the floats are the integers, so the sum
+#: rounds v to an integer, half to even (the sum's parity is v's), and taking 1.5 * 2^52 away again
+#: is exact: rint(v), the same float as round(v) (without its int)
+_TWO51, _RINT = 2.0 ** 51, 1.5 * 2.0 ** 52
 
 
 def _round_to(y: float, res: float) -> float:

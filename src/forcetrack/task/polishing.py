@@ -127,7 +127,7 @@ class PolishingTask:
         n0, n1, n2 = n[0], n[1], n[2]
         l0, l1, l2, q_last = self._last_q
         same = n is self._last_n  # frame()'s own tuple again: the path holds still
-        if not same and n0 == l0 and n1 == l1 and n2 == l2:  # the same normal to the bit (a zero's sign too)?
+        if not same and n0 == l0 and n1 == l1 and n2 == l2:  # the same normal to the bit, a zero's sign too?
             cs = _copysign
             same = ((n0 or cs(1.0, n0) == cs(1.0, l0)) and (n1 or cs(1.0, n1) == cs(1.0, l1))
                     and (n2 or cs(1.0, n2) == cs(1.0, l2)))
