@@ -117,6 +117,12 @@ def test_tcp_speed_and_workspace_stop():
     assert s.trip.rule == "workspace" and s.trip.value == pytest.approx(0.002)
 
 
+def test_a_non_finite_target_stops():
+    s = Supervisor(_lim(box=((-1, -1, 0), (1, 1, 1))))
+    s.target(0.0, [0.0, math.nan, 0.5])
+    assert s.trip.rule == "command_finite" and s.trip.action == "stop"
+
+
 def test_late_periods_in_a_row_stop():
     s = Supervisor(_lim(overruns_max=3))
     for late in (0.003, 0.003, 0.0, 0.003, 0.003):

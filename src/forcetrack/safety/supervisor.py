@@ -263,6 +263,10 @@ class Supervisor:
     def target(self, t: float, pos: Any) -> None:
         """The TCP target position (m, base frame): its speed and the workspace box."""
         p = pos.tolist() if hasattr(pos, "tolist") else [float(v) for v in pos]
+        if not math.isfinite(p[0] + p[1] + p[2]):  # a NaN passes every comparison below
+            self._trip("command_finite", t, math.nan, math.nan,
+                       f"the TCP target {p} m at t = {t:.4f} s is not finite")
+            return
         last = self._pos_last
         self._pos_last = p
         lim = self.limits
