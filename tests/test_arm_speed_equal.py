@@ -1,7 +1,7 @@
 """The arm loop's fast paths give what the general code gives, bit for bit: the fixed-settings IK
 step (``ik_stepper``) against ``ik_step``, the MuJoCo arm's written-out substep loop against its
 ``_apply_forces`` path, the task's cached target quaternion against the pose, and the sensor's
-scalar reader against ``Sensor.read``."""
+scalar reader against ``Sensor.read``. (UR's servoJ model's fast path: tests/test_ur_servo_fast.py.)"""
 
 from __future__ import annotations
 

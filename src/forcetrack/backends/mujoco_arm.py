@@ -5,7 +5,8 @@ Per control period Ts (500 Hz by default), :meth:`MujocoArm.exchange` takes a TC
 
 1. turns it into joint targets by one damped-least-squares IK step on MuJoCo's Jacobian
    (``plants/ik.py``; joint limits respected, joint speed limited), delayed by ``delay_steps``
-   periods, for the joint position servos;
+   periods, for the joint position servos (or, with ``servo``, for UR's servoJ model in front of
+   them, ``backends/ur_servo.py``, stepped every physics step);
 2. runs physics ``Ts / physics_dt`` steps (1 ms by default) with the polisher's vibration as a real
    force on the tool (along its axis, at rpm/60 and 2 rpm/60) and, on a freeform part, the contact
    force computed from the surface (``plants.parts.PenaltyContact``);
@@ -93,7 +94,8 @@ _mat2quat = mujoco.mju_mat2Quat
 _new_tuple = tuple.__new__
 _quat2mat, _mj_step = mujoco.mju_quat2Mat, mujoco.mj_step
 _contact_force = mujoco.mj_contactForce
-_sin = math.sin
+_sin, _floor = math.sin, math.floor
+_EPS = ur_servo._EPS
 
 
 def _only_pair(m: mujoco.MjModel, g1: int, g2: int) -> bool:
@@ -198,6 +200,50 @@ class MujocoArm:
         # on the curved part the tool force is the vibration alone: exchange() writes it out in its
         # substep loop (unless a subclass, a recorder, overrides _apply_forces)
         self._vibration_only = self.penalty is None and type(self)._apply_forces is MujocoArm._apply_forces
+        # UR's servoJ: its state as Python floats (q, qd lists, phase: ``_srv`` gives it as a
+        # ur_servo.State), its tick on them (ur_servo.step's arithmetic), written out in exchange();
+        # _servo_fast False runs ur_servo.step itself each substep (the reference, for the tests)
+        self._sq: list[float] | None = None
+        self._sqd: list[float] | None = None
+        self._sph = 0.0
+        self._servo_fast = cfg.servo is not None
+        self._tick = ur_servo.ticker(cfg.servo, self.arm.n) if cfg.servo is not None else None
+        self._h = float(cfg.servo.internal_dt) if cfg.servo is not None else 0.0
+        self._plans: dict[float, tuple[tuple[int, ...], float]] = {}
+
+    def _phase_plan(self, ph: float) -> tuple[tuple[int, ...], float]:
+        """From the servo's phase ph (s): the internal ticks ur_servo.step runs in each of a
+        period's physics steps and the phase after them (step's arithmetic: the same floats), kept
+        for the next period that starts at ph (a period's ticks depend on its phase alone)."""
+        h, dt, ticks = self._h, self._dt, []
+        ph0 = ph
+        for _ in range(self.n_sub):
+            ph += dt
+            nt = int(_floor(ph / h + _EPS))
+            if nt:
+                ph -= nt * h
+                if abs(ph) < _EPS * h:
+                    ph = 0.0
+            ticks.append(nt)
+        plan = (tuple(ticks), ph)
+        if len(self._plans) < 64:  # a few phases recur (one: 0.0, where h divides Ts)
+            self._plans[ph0] = plan
+        return plan
+
+    @property
+    def _srv(self) -> ur_servo.State | None:
+        """The servo's state (None: no servo, or not started), built from its floats."""
+        if self._sq is None:
+            return None
+        return ur_servo.State(np.array(self._sq), np.array(self._sqd), self._sph)
+
+    @_srv.setter
+    def _srv(self, state: ur_servo.State | None) -> None:
+        if state is None:
+            self._sq = self._sqd = None
+            self._sph = 0.0
+        else:
+            self._sq, self._sqd, self._sph = state.q.tolist(), state.qd.tolist(), state.phase
 
     # -- the model ------------------------------------------------------------------------------
     def _add_part(self, spec: mujoco.MjSpec) -> None:
@@ -271,7 +317,7 @@ class MujocoArm:
                 self._buf.append(q_in)
                 q_in = self._buf.pop(0)
         m, d = self.model, self.data
-        if self._srv is None:  # the joint position servos follow the IK's targets directly
+        if self._sq is None:  # the joint position servos follow the IK's targets directly
             ctrl = self._ctrl
             if ctrl is None:
                 d.ctrl[self.arm.actuator_ids] = self.arm.actuator_gear * q_in
@@ -295,6 +341,45 @@ class MujocoArm:
                 for i in range(n):
                     self._apply_forces((k0 + i) * dt, tb)
                     _mj_step(m, d)
+        elif self._servo_fast:  # UR's servoJ: the general path below, written out (the same arithmetic:
+            # the ticks of each substep from the phase as ur_servo.step counts them, ur_servo.ticker's
+            # tick on the state's floats, the setpoint into ctrl every substep as step's is)
+            sq, sqd, tick = self._sq, self._sqd, self._tick
+            q_t = q_in.tolist()
+            n, dt = self.n_sub, self._dt
+            ph = self._sph
+            plan = self._plans.get(ph)
+            if plan is None:
+                plan = self._phase_plan(ph)
+            k0 = self._k * n
+            ctrl, unit = self._ctrl, self._unit_gear
+            vib = self._vibration_only
+            xf, zx, omega = self._xf, self._tcp_xmat, self.omega
+            v1, v2 = self.vib
+            tb = self._tb
+            ticks = plan[0]
+            for i in range(n):
+                nt = ticks[i]  # ur_servo.step's ticks in this physics step; the setpoint held between
+                if nt:
+                    tick(sq, sqd, q_t)
+                    if nt > 1:
+                        for _ in range(nt - 1):
+                            tick(sq, sqd, q_t)
+                if ctrl is None:
+                    d.ctrl[self.arm.actuator_ids] = self.arm.actuator_gear * np.array(sq)
+                elif unit:  # gear 1: gear * q is q
+                    ctrl[:] = sq
+                else:
+                    np.multiply(self._gear, np.array(sq), ctrl)
+                if vib:  # _apply_forces(), written out
+                    w = omega * ((k0 + i) * dt)
+                    fv = v1 * _sin(w) + v2 * _sin(2.0 * w + 0.5)
+                    z = zx.tolist()
+                    xf[0], xf[1], xf[2], xf[3], xf[4], xf[5] = fv * z[2], fv * z[5], fv * z[8], 0.0, 0.0, 0.0
+                else:
+                    self._apply_forces((k0 + i) * dt, tb)
+                _mj_step(m, d)
+            self._sph = plan[1]
         else:  # UR's servoJ (lookahead_time, gain) turns them into setpoints each physics step
             arm = self.arm
             for i in range(self.n_sub):

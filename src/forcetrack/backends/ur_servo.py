@@ -41,19 +41,23 @@ the RTDE transport delay (2-3 periods measured round trip; ``robot.delay_steps``
 Setpoint between internal ticks: held (the controller updates it at 1/h); stepping with physics
 dt = 1 ms and h = 2 ms ticks every other step. Everything is a float or an array broadcastable to
 the batch shape (..., n); ``step`` is pure: it returns a new :class:`State`.
+
+``step`` is the reference; :func:`ticker` is its tick for one arm on Python floats, in place, the
+same arithmetic to the bit at a fraction of the cost (the simulated arm's per-step path;
+tests/test_ur_servo_fast.py holds the two equal).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, Callable, NamedTuple, Sequence
 
 import numpy as np
 
 from ..errors import ForcetrackError
 
-__all__ = ["ServoConfig", "State", "init", "step", "discrete_model", "step_response", "fit_first_order_delay",
+__all__ = ["ServoConfig", "State", "init", "step", "ticker", "discrete_model", "step_response", "fit_first_order_delay",
            "UR5E_JOINT_SPEED", "UR5E_JOINT_ACCELERATION", "LOOKAHEAD_RANGE", "GAIN_RANGE",
            "DEFAULT_LOOKAHEAD_TIME", "DEFAULT_GAIN"]
 
@@ -203,6 +207,49 @@ def step(config: ServoConfig, state: State, q_target: Any, dt: float) -> tuple[n
         if abs(phase) < _EPS * h:
             phase = 0.0
     return q, State(q, qd, phase)
+
+
+def ticker(config: ServoConfig, n: int) -> Callable[[list[float], list[float], Sequence[float]], None]:
+    """One internal tick of :func:`step` for n coordinates on Python floats, in place: the returned
+    ``tick(q, qd, q_t)`` advances the lists q and qd (n floats each: a state's ``q`` and ``qd``)
+    toward q_t (n floats). The same arithmetic as ``step``'s, operation for operation (the same
+    differences, products and clips, in the same order, on the same float64 values), so the same
+    values to the bit; without step's arrays, it costs a fraction (the simulated arm ticks it
+    every period: ``MujocoArm.exchange``). ``step`` stays the reference (pure, batchable); the phase
+    (when the ticks fall) is step's to compute."""
+    if not (isinstance(n, int) and n > 0):
+        raise ForcetrackError(f"ur_servo.ticker n = {n!r}: must be a whole number of coordinates > 0")
+    lims = []
+    for name in ("speed_limit", "accel_limit"):
+        lim = getattr(config, name)
+        if isinstance(lim, tuple):
+            if len(lim) != n:
+                raise _bad(name, lim, f"must be one value or one per coordinate ({n} here)")
+            lims.append([float(x) for x in lim])
+        else:
+            lims.append([float(lim)] * n)
+    K, T, h = config.K, config.lookahead_time, config.internal_dt
+    # per coordinate: its index and its limits, with their negatives as step's clip takes them
+    # (np.clip(x, lo, hi) is x > lo ? x : lo, then < hi ? : hi, NaN passed through: the same here)
+    rows = tuple((j, -v, v, -a, a) for j, (v, a) in enumerate(zip(*lims)))
+
+    def tick(q: list[float], qd: list[float], q_t: Sequence[float]) -> None:
+        for j, v_lo, v_hi, a_lo, a_hi in rows:
+            qj, vj = q[j], qd[j]
+            a = K * (q_t[j] - qj - T * vj)  # _tick: K * (q_t - q - T * qd)
+            if a > a_hi:
+                a = a_hi
+            elif a < a_lo:
+                a = a_lo
+            v = vj + a * h  # qd + a * h
+            if v > v_hi:
+                v = v_hi
+            elif v < v_lo:
+                v = v_lo
+            q[j] = qj + v * h  # q + qd * h
+            qd[j] = v
+
+    return tick
 
 
 _step = step  # step_response's argument ``step`` shadows the function
