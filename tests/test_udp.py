@@ -726,3 +726,26 @@ def test_states_leave_at_the_publish_time_not_before():
 def test_the_client_polls_shortly_before_a_state_is_due():
     b = UdpBackend("udp://127.0.0.1:9", Ts=TS, spin=1.0)
     assert b.spin == TS / 4 and UdpBackend("udp://127.0.0.1:9", Ts=TS).spin == 4e-4
+
+
+def test_the_next_state_is_due_on_the_servers_schedule():
+    """The client polls for the next state from spin before it is due: one period after the last
+    state's t_sent plus the smallest recent transit delay (not one period after the arrival, which
+    a late state would put late)."""
+    with serving(watchdog_periods=CALM) as (srv, _):
+        cl = UdpBackend(srv.url, watchdog_periods=CALM)
+        assert cl._due == 0.0
+        try:
+            st = cl.start()
+            for _ in range(5):
+                st = cl.exchange(target(0.4))
+            base = cl._link.transit.base()
+            assert 0.0 <= base < math.inf
+            assert cl._due == st.t_sent + TS + base
+        finally:
+            cl.close()
+        cl.start()  # a new session: due unknown until its first state, then known again
+        try:
+            assert cl._due > 0.0
+        finally:
+            cl.close()

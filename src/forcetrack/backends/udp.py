@@ -373,6 +373,11 @@ class _Transit:
         if offset < self._cur:
             self._cur = offset
 
+    def base(self) -> float:
+        """The smallest transit delay of the last 1-2 windows (s; inf: none yet): a packet sent at
+        t_send is seen at t_send + base at the earliest, on the receiver's clock."""
+        return min(self._prev, self._cur)
+
 
 class _Ring:
     """The last n samples (latencies, s)."""
@@ -523,9 +528,13 @@ class UdpBackend:
     loopback for a loopback server, else on every interface). connect_timeout: s, how long
     :meth:`start` waits for the first state. max_age: s, states that took longer than this beyond
     the fastest recent one are dropped as "stale" (default: the watchdog time). spin: s before a
-    state is due (one period after the last) at which the wait stops sleeping in ``select`` and
-    polls the socket (at most Ts / 4): a thread woken from a sleep can take hundreds of
-    microseconds to run on a virtual machine, a polling one takes the state as it comes.
+    state is due at which the wait stops sleeping in ``select`` and polls the socket (at most
+    Ts / 4): a thread woken from a sleep can take hundreds of microseconds to run on a virtual
+    machine, a polling one takes the state as it comes. A state is due on the server's schedule,
+    not one period after the last arrival: one period after the last state's ``t_sent`` plus the
+    smallest recent transit delay (the clocks' offset cancels), so one late arrival does not put
+    the next poll late too. A state later than Ts / 4 past due is waited for in ``select`` (the
+    kernel wakes the client when it comes): a silent server is not polled for the watchdog's time.
 
     The robot's server paces the loop: :meth:`exchange` returns with the first state newer than
     the last one (the freshest, if several are waiting). State times are rebased so that the
@@ -554,7 +563,7 @@ class UdpBackend:
         self.Ts = float(Ts)
         self.watchdog_periods = watchdog_periods
         self.spin = min(max(float(spin), 0.0), self.Ts / 4)
-        self._due = 0.0  # monotonic s: when the next state is due
+        self._due = 0.0  # monotonic s: when the next state is due (0: not known yet)
         self.connect_timeout = float(connect_timeout)
         self._allow_spec = allow
         self._bind = bind
@@ -590,6 +599,7 @@ class UdpBackend:
         self._link.max_age = NAN
         self._bye = False
         self._last = None
+        self._due = 0.0
         t_end = time.monotonic() + self.connect_timeout
         resend = 0.0
         while True:
@@ -731,18 +741,24 @@ class UdpBackend:
                         link.superseded += 1
                     best = st
             if best is not None:
-                self._due = time.monotonic() + self.Ts
+                base = link.transit.base()  # the next state is due on the server's schedule
+                self._due = best.t_sent + self.Ts + base if base < math.inf else time.monotonic() + self.Ts
                 return best
             now = time.monotonic()
             remaining = deadline - now
             if remaining <= 0.0 or self._bye:
                 return None
-            sleep = min(remaining, self._due - self.spin - now)
-            if sleep > 0.0:  # sleep until shortly before the state is due, then poll
-                try:
-                    select.select((sock,), (), (), sleep)
-                except (OSError, ValueError):
-                    return None
+            due = self._due
+            if now < due - self.spin:  # sleep until shortly before the state is due, then poll
+                sleep = min(remaining, due - self.spin - now)
+            elif now > due + 0.25 * self.Ts:  # late (or not known): the kernel wakes us when it comes
+                sleep = remaining
+            else:
+                continue
+            try:
+                select.select((sock,), (), (), sleep)
+            except (OSError, ValueError):
+                return None
 
     def _handle(self, data: bytes, addr: tuple[str, int]) -> RobotState | None:
         link = self._link

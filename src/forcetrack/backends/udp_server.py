@@ -19,7 +19,7 @@ import time
 from typing import Any, Iterable
 
 from ..errors import ForcetrackError
-from ..realtime import GC_SLACK, GcPause
+from ..realtime import GC_SLACK, GcPause, RealTime
 from .base import Backend, BackendError, PoseTarget, RobotState
 from .udp import (BYE, COMMAND, DEFAULT_WATCHDOG_PERIODS, HELLO, _Allow, _Link, _new_session,
                   _Ring, _udp_socket, encode_bye, encode_state)
@@ -44,7 +44,11 @@ class UdpServer:
     stepped) is done by then, so the states leave on a fixed schedule whatever that work took (the
     client's periods start on them). restart_per_client: restart the
     backend (``start()``) when a new client opens a session (a simulated robot: every run over the
-    link then starts as an in-process run does).
+    link then starts as an in-process run does). realtime: while serving, the serving thread has
+    SCHED_FIFO (where the process may), the first CPU to itself where there are two or more (a
+    client's loop on the same machine takes the last) and idle CPUs kept from halting
+    (``realtime.RealTime``), all put back when serving ends, however it ends; :attr:`realtime_note`
+    says what was granted.
 
     The server prints nothing. ``with UdpServer(arm) as srv: srv.run()`` serves until
     interrupted; :meth:`close` (also on leaving the ``with``) holds and closes the backend.
@@ -53,7 +57,8 @@ class UdpServer:
     def __init__(self, backend: Backend, host: str = "127.0.0.1", port: int = 0,
                  allow: Iterable[str] | None = ("127.0.0.1",),
                  watchdog_periods: int = DEFAULT_WATCHDOG_PERIODS, *, max_age: float | None = None,
-                 spin: float = 4e-4, publish_delay: float = 5e-4, restart_per_client: bool = False) -> None:
+                 spin: float = 4e-4, publish_delay: float = 5e-4, restart_per_client: bool = False,
+                 realtime: bool = True) -> None:
         Ts = float(backend.Ts)
         if not (math.isfinite(Ts) and Ts > 0):
             raise ForcetrackError(f"udp server: backend.Ts = {backend.Ts!r} s: expected a period > 0")
@@ -100,6 +105,12 @@ class UdpServer:
         self._closed = False
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
+        self.realtime = bool(realtime)
+        self._rt = RealTime(cpu="first") if self.realtime else None
+        #: what the real-time aids granted while serving (one line)
+        self.realtime_note = "not asked for" if not self.realtime else "not started"
+        self._pinned: int | None = None
+        self._polling = False
 
     # -- serving --
 
@@ -134,9 +145,13 @@ class UdpServer:
             self._idle.clear()
             self._thread = threading.current_thread()
         pause = GcPause()
+        rt = self._rt
         try:
             if self._state is None:
                 self._state = self.backend.start()
+            if rt is not None:
+                self.realtime_note = rt.start()
+                self._pinned, self._polling = rt.cpu, rt.idle_polling
             pause.start()
             Ts, spin, sock = self.Ts, self.spin, self._sock
             stop = self._stop
@@ -178,11 +193,15 @@ class UdpServer:
                 if now >= t_end:
                     break
         finally:
-            pause.stop()
-            with self._lock:
-                self._serving = False
-                self._thread = None
-                self._idle.set()
+            try:
+                pause.stop()
+            finally:
+                if rt is not None:
+                    rt.stop()
+                with self._lock:
+                    self._serving = False
+                    self._thread = None
+                    self._idle.set()
 
     def _drain(self) -> None:
         sock, link = self._sock, self._link
@@ -336,12 +355,16 @@ class UdpServer:
         command that echoes it), and periods, overruns (periods that ran past the next deadline),
         periods_skipped (to get back on the grid), tick_late_p99 / tick_late_max (s past each
         deadline), holds (periods run with exchange(None)), commands_applied, clients (sessions
-        served), watchdog_trips, byes, states_sent, client (the client's (host, port) or None)."""
+        served), watchdog_trips, byes, states_sent, client (the client's (host, port) or None),
+        pinned_cpu (the CPU the serving thread had to itself, or None) and idle_polling (whether
+        idle CPUs were kept from halting), of the last serving."""
         out = self._link.stats()
         out.update(self._counts)
         out["tick_late_p99"] = self._late.percentile(99.0)
         out["tick_late_max"] = self._late.max()
         out["client"] = self._client
+        out["pinned_cpu"] = self._pinned
+        out["idle_polling"] = self._polling
         return out
 
     def __enter__(self) -> "UdpServer":

@@ -2,9 +2,12 @@
 
 ``SimClock``: as fast as possible and deterministic (simulated time only; what ``simulate`` uses).
 ``WallClock``: each period of Ts held against a monotonic clock: sleep until shortly before the
-deadline, then a short spin to it (never a pure spin); SCHED_FIFO where the process may have it
-(Linux, root or CAP_SYS_NICE), and :attr:`WallClock.realtime_note` says which. Both record, per
-period, its start, the compute time of the work and its lateness.
+deadline, then a short spin to it (never a pure spin); for the run, SCHED_FIFO where the process
+may have it (Linux, root or CAP_SYS_NICE), the loop's thread pinned to the last CPU where there are
+two or more (a ``forcetrack serve`` on the same machine pins itself to the first), and idle CPUs
+kept from halting (``/dev/cpu_dma_latency``), all put back at the end (``realtime.RealTime``);
+:attr:`WallClock.realtime_note` says what was granted. Both record, per period, its start, the
+compute time of the work and its lateness.
 
 On the wall and stream clocks Python's cyclic garbage collector does not run on its own
 (``realtime.GcPause``): the young generations are collected in the slack of a period instead.
@@ -17,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ..realtime import GC_SLACK, Fifo, GcPause, set_fifo
+from ..realtime import GC_SLACK, GcPause, RealTime, set_fifo
 
 __all__ = ["SimClock", "WallClock", "StreamClock", "PeriodStats", "period_metrics", "set_fifo"]
 
@@ -52,7 +55,8 @@ class WallClock:
 
     kind = "wall"
 
-    def __init__(self, Ts: float, realtime: bool = True, spin: float = SPIN) -> None:
+    def __init__(self, Ts: float, realtime: bool = True, spin: float = SPIN, *, cpu: str | None = "last",
+                 idle_latency: bool = True, lock_memory: bool = False) -> None:
         self.Ts, self.spin = float(Ts), float(spin)
         self.realtime = bool(realtime)
         #: what the scheduler granted (one line), once started
@@ -61,13 +65,14 @@ class WallClock:
         self._k = 0
         self._last_start = 0.0
         self.gc = GcPause()
-        self._fifo = Fifo()
+        #: the real-time aids of the run (``cpu``: "last", "first" or None, not pinned)
+        self._rt = RealTime(cpu=cpu, idle_latency=idle_latency, lock_memory=lock_memory)
 
     def start(self) -> None:
-        """Start the schedule (SCHED_FIFO asked for if ``realtime``; the collector held off until
-        :meth:`close`, which puts both back)."""
+        """Start the schedule (if ``realtime``: SCHED_FIFO, a CPU, idle CPUs polling, as asked; the
+        collector held off) until :meth:`close`, which puts all back."""
         if self.realtime:
-            self.realtime_note = self._fifo.start()
+            self.realtime_note = self._rt.start()
         self.gc.start()
         self._t0 = time.perf_counter()
         self._last_start = self._t0
@@ -96,8 +101,10 @@ class WallClock:
         return now - self._t0, compute, max(now - deadline, 0.0)
 
     def close(self) -> None:
-        self.gc.stop()
-        self._fifo.stop()
+        try:
+            self.gc.stop()
+        finally:
+            self._rt.stop()
 
 
 class PeriodStats:
@@ -137,8 +144,8 @@ class StreamClock(WallClock):
 
     kind = "stream"
 
-    def __init__(self, Ts: float, realtime: bool = True) -> None:
-        super().__init__(Ts, realtime=realtime)
+    def __init__(self, Ts: float, realtime: bool = True, **aids: Any) -> None:
+        super().__init__(Ts, realtime=realtime, **aids)
         self._arrived: float | None = None
 
     def start(self) -> None:
