@@ -47,7 +47,8 @@ def flat_scenario(**sections):
 
 def contact_flat(controller=None, environment=None, robot=None, run=None, sensor=None, duration=2.0):
     """A flat surface told right, touching at t = 0 (start_gap = 0), spring contact, no
-    quantisation: the linear regime the stability analysis models. Sections are merged over
+    quantisation: the linear regime the stability analysis models (the model as it is: the
+    supervisor's command limits opened, ``study_safety``). Sections are merged over
     M_r 1, B_r 40, K_r 0.6, F_d 50 N, K_e_nominal = K_e = 5000 N/m."""
     from forcetrack.scenario import scenario_from_dict
 
@@ -60,4 +61,13 @@ def contact_flat(controller=None, environment=None, robot=None, run=None, sensor
         "robot": {"start_gap": 0.0, **(robot or {})},
         "sensor": {"resolution": 0.0, **(sensor or {})},
         "run": {"duration": duration, **(run or {})},
+        "safety": study_safety(),
     })
+
+
+def study_safety():
+    """The [safety] section of a model study (``forcetrack.safety.STUDY_LIMITS``): the supervisor
+    stays, its command limits are opened, so the model runs as the analysis sees it."""
+    from forcetrack.safety import STUDY_LIMITS
+
+    return {k.split(".", 1)[1]: v for k, v in STUDY_LIMITS.items()}

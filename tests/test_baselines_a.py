@@ -12,6 +12,8 @@ from forcetrack.laws import Reference, dahi, duan, get_law, jung, lee_buss, sera
 from forcetrack.run import simulate
 from forcetrack.scenario import scenario_from_dict
 
+from conftest import study_safety
+
 REF = Reference(X_e=0.0, X_d=0.01, Xdot_d=0.05, Xddot_d=0.2)
 NEW = ("jung", "duan", "dahi", "seraji-indirect", "seraji-direct", "lee-buss")
 
@@ -20,7 +22,8 @@ def _run(law, controller=None, surface=None, environment=None, duration=4.0):
     c = {"law": law, **(controller or {})}
     s = {"profile": "slope", "slope": 0.1, "reference_profile": "flat", "feed": 0.1, **(surface or {})}
     sc = scenario_from_dict({"controller": c, "surface": s, "environment": environment or {},
-                             "sensor": {"resolution": 0.0}, "run": {"duration": duration}})
+                             "sensor": {"resolution": 0.0}, "run": {"duration": duration},
+                             "safety": study_safety()})
     return simulate(sc, trace=True)
 
 

@@ -11,6 +11,8 @@ from forcetrack.laws import Reference, ekf, get_law, rls
 from forcetrack.run import simulate
 from forcetrack.scenario import scenario_from_dict
 
+from conftest import study_safety
+
 VALS = dict(M_r=1.0, B_r=40.0, K_r=0.6, F_d=50.0, K_e_nominal=5000.0)
 REF = Reference(X_e=0.001, X_d=0.011, Xdot_d=0.0, Xddot_d=0.0)
 
@@ -57,7 +59,7 @@ def _scen(law, surface, controller=None, environment=None, robot=None, run=None)
     return scenario_from_dict({
         "controller": {**VALS, "law": law, **(controller or {})},
         "environment": environment or {}, "surface": surface, "robot": robot or {},
-        "run": {"duration": 4.0, **(run or {})}})
+        "run": {"duration": 4.0, **(run or {})}, "safety": study_safety()})
 
 
 FLAT_OFFSET = {"profile": "flat", "reference_profile": "flat", "reference_offset": 0.005}

@@ -18,7 +18,7 @@ from forcetrack.errors import ForcetrackError
 from forcetrack.laws import LAWS, get_law, jung, oiac_plus
 from forcetrack.laws.base import LawLinearization, NotLinearizable, OperatingPoint, Reference
 from forcetrack.run import simulate, simulate_batch
-from conftest import contact_flat
+from conftest import contact_flat, study_safety
 from forcetrack.scenario import scenario_from_dict
 
 Ts = 0.002  # s
@@ -297,13 +297,14 @@ def test_verdict_agrees_with_simulation_on_both_sides_of_the_limit(case):
 # ------------------------------------------------------------------------------------------------
 # 4. the issue's example, and what the analysis says of dahi with a delay
 # ------------------------------------------------------------------------------------------------
-def _issue(sigma, **run):
+def _issue(sigma, supervised=False, **run):
     """The issue's jung example: flat part, B_r 100 N s/m, K_e 8000 N/m, 4 ms lag, one period of
-    delay, F_d 20 N (default start gap 5 mm)."""
+    delay, F_d 20 N (default start gap 5 mm); the model as it is (the supervisor's limits opened)
+    unless ``supervised``."""
     return scenario_from_dict({
         "controller": {"law": "jung", "B_r": 100.0, "F_d": 20.0, "jung_sigma": sigma},
         "environment": {"K_e": 8000.0}, "surface": {"profile": "flat", "reference_profile": "flat"},
-        "robot": LAG, "run": {"duration": 4.0, **run}})
+        "robot": LAG, "run": {"duration": 4.0, **run}, **({} if supervised else {"safety": study_safety()})})
 
 
 def test_jung_issue_example_is_analysed_as_jung():
@@ -320,6 +321,9 @@ def test_jung_issue_example_is_analysed_as_jung():
     ok, bad = batch.member(0).metrics, batch.member(1).metrics
     assert ok["contact_loss_fraction"] == 0.0 and ok["force_error_rms"] < 0.01
     assert bad["contact_loss_fraction"] > 0.5 and bad["force_error_rms"] > 20.0
+    held = simulate_batch(_issue(0.12, supervised=True), {"controller.jung_sigma": [0.05, 0.12]})
+    assert list(held.safety["stopped"]) == [False, True]  # the default supervisor stops the unstable one
+    assert held.metrics["force_true_max"][1] < 1.2 * 2.5 * 20.0
 
 
 def test_dahi_with_a_delay_is_unstable_at_its_settled_rate_and_never_settles():

@@ -139,7 +139,9 @@ def test_the_cli_exits_3_on_a_safety_stop(tmp_path, monkeypatch, capsys):
 
 
 def test_wall_clock_logs_each_period_and_reports_jitter(tmp_path):
-    sc = _short(**{"run.duration": 0.6})
+    # (late periods are the supervisor's overruns rule, tested in test_safety.py; on a loaded test
+    # machine a few in a row must not stop this test of the log)
+    sc = _short(**{"run.duration": 0.6, "safety.overruns_max": 5000})
     log = tmp_path / "rt.mcap"
     r = simulate_arm(sc, clock="wall", log=log)
     for key in ("period_jitter_p99", "overruns", "overrun_fraction", "compute_p99"):
@@ -273,15 +275,24 @@ def _nan_after(monkeypatch, k_bad):
     monkeypatch.setattr(oiac, "step", bad)
 
 
-def test_a_non_finite_axis_command_stops_the_batch_with_its_metrics_and_trace(monkeypatch, tmp_path):
+def test_a_non_finite_axis_command_stops_that_member_and_the_batch_runs_on(monkeypatch, tmp_path):
+    """The axis supervisor acts per member: the member whose law gave NaN is held at its last
+    command, its trip recorded, its metrics frozen at the stop; the other member runs as if alone."""
+    alone = ft.simulate_batch(_axis(), {"controller.K_r": [0.6]}, trace=True)
     _nan_after(monkeypatch, 100)
-    with pytest.raises(SafetyStop, match=r"X_t = nan m \(batch member 1\) at t = 0.2000 s is not finite") as info:
-        ft.simulate_batch(_axis(), {"controller.K_r": [0.6, 1.2]}, trace=True)
-    part = info.value.partial
-    assert part.safety["stopped"] and part.safety["t"] == pytest.approx(100 * 0.002)
-    assert part.trace.t.shape == (100, 2) and np.all(np.isfinite(part.trace.X_t))  # rows to the stop
-    assert np.all(np.isfinite(part.metrics["force_true_max"]))  # the force seen up to the stop
-    assert np.all(np.isnan(part.metrics["force_error_max"]))  # stopped before its steady window: undefined
+    b = ft.simulate_batch(_axis(), {"controller.K_r": [0.6, 1.2]}, trace=True)
+    s = b.safety
+    assert list(s["stopped"]) == [False, True] and s["rule"][1] == "command_finite"
+    assert s["t"][1] == pytest.approx(100 * 0.002) and "X_t = nan m at t = 0.2000 s is not finite" in s["reason"][1]
+    X = b.trace.X_t
+    assert X.shape[1] == 2 and np.all(np.isfinite(X))  # no NaN ever reached the plant
+    rel = X[:, 1] - np.broadcast_to(b.trace.X_e_told.T, X.T.shape).T[:, 1]
+    assert np.allclose(rel[100:], rel[99], rtol=0, atol=1e-12)  # member 1 held where it was on the told surface
+    for key in ("force_error_rms", "force_true_max", "force_overshoot"):
+        assert b.metrics[key][0] == alone.metrics[key][0]  # member 0 untouched, to the bit
+    assert np.isnan(b.metrics["force_error_max"][1])  # stopped before its steady window: undefined
+    one = b.member(1).safety
+    assert one["stopped"] and one["rule"] == "command_finite" and one["action"] == "stop"
 
 
 def test_the_cli_exits_3_on_an_axis_safety_stop_and_keeps_the_log(monkeypatch, tmp_path, capsys):

@@ -34,6 +34,7 @@ from .log import open_log
 from .backends.axis import AxisBackend
 from .plants import AxisPlant, Profile, Sensor, read_samples
 from .plants.contact import static_penetration
+from .runtime.build import safety_limits, with_faults
 from .runtime.loop import ControlSpec, run_task
 from .scenario import Scenario
 from .task.axis import AxisTask
@@ -55,16 +56,35 @@ class BatchResult:
     trace: Trace | None = None
     wall_time: float = 0.0
     size: int = 1
-    #: a safety stop (the whole batch held): {"stopped": True, "reason": ..., "t": s}, else None
+    #: the supervisor's verdicts (``safety.batch.BatchSupervisor.verdicts``: "stopped", "rule", "t",
+    #: "value", "limit", "clamps" as arrays over the batch, and "limits"); on a stop of the whole
+    #: batch (a non-finite command the supervisor did not see) {"stopped": True, "reason", "t"}
     safety: dict[str, Any] | None = None
+    #: the time the run ended (s): the duration, or earlier when every member was stopped
+    t_end: float = 0.0
 
     def scenario(self, i: int) -> Scenario:
         """The full scenario of batch member i."""
         return self.base.with_overrides({k: _py(v[i]) for k, v in self.overrides.items()})
 
     def member(self, i: int) -> RunResult:
+        """Member i's RunResult: its metrics, trace and safety verdict (stopped, and the trip if one)."""
         return RunResult(self.scenario(i), {k: to_json_value(v[i]) for k, v in self.metrics.items()},
-                         self.trace.select(i) if self.trace else None, self.wall_time)
+                         self.trace.select(i) if self.trace else None, self.wall_time, self._verdict(i))
+
+    def _verdict(self, i: int) -> dict[str, Any] | None:
+        s = self.safety
+        if s is None or np.ndim(s.get("stopped")) == 0:  # none, or the whole batch's stop
+            return s
+        out: dict[str, Any] = {"stopped": bool(s["stopped"][i])}
+        if out["stopped"]:
+            v, z = float(s["value"][i]), float(s["limit"][i])
+            out.update(rule=s["rule"][i], t=float(s["t"][i]), value=v if np.isfinite(v) else None,
+                       limit=z if np.isfinite(z) else None, unit=s["unit"][i], action=s["action"][i],
+                       reason=s["reason"][i])
+        out["clamps"], out["spikes_rejected"] = int(s["clamps"][i]), int(s["spikes_rejected"][i])
+        out["limits"] = {k: (np.asarray(v)[i].item() if np.ndim(v) else v) for k, v in s["limits"].items()}
+        return out
 
 
 def _py(v: Any) -> Any:
@@ -79,6 +99,13 @@ def simulate(scenario: Scenario, *, trace: bool = False, log: str | Path | None 
         from .arm_run import simulate_arm
 
         return simulate_arm(scenario, trace=trace, log=log, progress=progress)
+    if not scenario.safety.allow_unstable:  # the check before moving: an unstable loop is refused
+        from .safety.check import axis_loop_verdict
+
+        why, _ = axis_loop_verdict(scenario)
+        if why is not None:
+            raise ScenarioError(f"stability check: {why}; set safety.allow_unstable = true to run it anyway "
+                                "(the supervisor then keeps it within its limits)")
     try:
         res = simulate_batch(scenario, {}, trace=trace, log=log, progress=progress)
     except SafetyStop as exc:  # the partial run, with its stop, as a RunResult
@@ -86,7 +113,10 @@ def simulate(scenario: Scenario, *, trace: bool = False, log: str | Path | None 
         one = batch.member(0)
         one.safety = batch.safety
         raise SafetyStop(str(exc), partial=one) from None
-    return res.member(0)
+    one = res.member(0)
+    if one.safety is not None and one.safety["stopped"]:  # the supervisor stopped it: exit 3 from the CLI
+        raise SafetyStop(f"safety stop at t = {res.t_end:.3f} s: {one.safety['reason']}", partial=one)
+    return one
 
 
 def simulate_batch(base: Scenario, overrides: Mapping[str, Sequence[Any]] | None = None, *,
@@ -108,7 +138,7 @@ def simulate_batch(base: Scenario, overrides: Mapping[str, Sequence[Any]] | None
     if any(v.ndim != 1 for v in ov.values()) or len(sizes) > 1:
         raise ScenarioError("batch error: every override must be a 1-D list, all of the same length")
     for key, values in ov.items():
-        if key in STRUCTURAL_KEYS:
+        if key in STRUCTURAL_KEYS or key.startswith("faults."):
             raise ScenarioError(f"batch error: {key} cannot vary within a batch (it changes the "
                                 "computation's structure); run one batch per value")
         _validate_values(base, key, values)
@@ -118,8 +148,8 @@ def simulate_batch(base: Scenario, overrides: Mapping[str, Sequence[Any]] | None
     if log is not None and n != 1:
         raise ScenarioError("batch error: a run log is written for a single scenario only")
     t0 = time.perf_counter()
-    metrics, tr, stop = _execute(base, ov, (n,), trace, log, progress, common_noise)
-    res = BatchResult(base, ov, metrics, tr, time.perf_counter() - t0, n)
+    metrics, tr, stop, verdicts, t_end = _execute(base, ov, (n,), trace, log, progress, common_noise)
+    res = BatchResult(base, ov, metrics, tr, time.perf_counter() - t0, n, verdicts, t_end)
     if stop is not None:
         res.safety = stop
         raise SafetyStop(f"safety stop at t = {stop['t']:.3f} s: {stop['reason']}", partial=res)
@@ -201,26 +231,29 @@ class _TraceSink:
 def _execute(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...],
              want_trace: bool, log_path: str | Path | None,
              progress: Callable[[float], None] | None,
-             common_noise: bool = False) -> tuple[dict[str, np.ndarray], Trace | None, dict[str, Any] | None]:
-    """The axis batch on the runtime loop (``runtime.loop.run_task``), on the sim clock: the metrics,
-    the trace (up to a stop) and the safety stop if one ended the run."""
+             common_noise: bool = False) -> tuple[dict[str, np.ndarray], Trace | None, dict[str, Any] | None,
+                                                  dict[str, Any] | None, float]:
+    """The axis batch on the runtime loop (``runtime.loop.run_task``), on the sim clock, under the
+    axis supervisor (``safety.batch``): the metrics, the trace (up to the end), the stop of the
+    whole batch if one ended it, the supervisor's verdicts per member and the end time (s)."""
     Ts = base.run.Ts
     c = _values(base, ov, "controller")
     law = get_law(c["law"])
     plant = make_plant(base, ov, shape, common_noise)
     task = axis_task(base, ov, plant)
     z = _values(base, ov, "sensor")
+    limits = safety_limits(base, values={"controller": c, "sensor": z, "safety": _values(base, ov, "safety")})
     ctl = ControlSpec(law, law_params(law, c, Ts), task.reference(0.0),
                       signal.force_filters(c["filter_cutoff"], c["notch_q"], z["vibration_frequency"], Ts),
                       c["F_d"], base.n_steps * Ts, base.steady_state_start,
-                      _values(base, ov, "run")["settling_band"], tare=False, shape=shape)
+                      _values(base, ov, "run")["settling_band"], tare=False, shape=shape, safety=limits)
     trace = _TraceSink(base.n_steps, shape) if want_trace else None
     log = (open_log(log_path, TRACE_COLUMNS, units=TRACE_UNITS, metadata={"scenario": base.to_dict()})
            if log_path is not None else None)
     stop = None
     try:
-        out = run_task(AxisBackend(plant), task, ctl, sinks=[s for s in (trace, log) if s is not None],
-                       progress=progress)
+        out = run_task(with_faults(base, AxisBackend(plant)), task, ctl,
+                       sinks=[s for s in (trace, log) if s is not None], progress=progress)
     except SafetyStop as exc:
         out = exc.partial
         stop = {"stopped": True, "reason": out.stopped, "t": out.t_end}
@@ -228,7 +261,7 @@ def _execute(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...
         if log is not None:
             log.close()
     tr = Trace({key: col[:trace.k] for key, col in trace.cols.items()}) if trace is not None else None
-    return out.raw, tr, stop
+    return out.raw, tr, stop, out.safety or None, out.t_end
 
 
 __all__ = ["simulate", "simulate_batch", "RunResult", "BatchResult", "Trace", "TRACE_COLUMNS",

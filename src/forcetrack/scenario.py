@@ -322,6 +322,15 @@ class Scenario(BaseModel):
         fm = self.safety.force_max
         if fm > 0.0 and fm <= self.controller.F_d:
             raise ValueError(f"@safety.force_max@{fm}@must be above controller.F_d = {self.controller.F_d:g} N (N)")
+        s = self.safety
+        fm_eff = fm if fm > 0.0 else s.force_factor * self.controller.F_d
+        if z > 0.0:
+            fm_eff = min(fm_eff, z)
+        if s.clamp_fraction * fm_eff <= self.controller.F_d:
+            raise ValueError(f"@safety.clamp_fraction@{s.clamp_fraction}@times the force limit "
+                             f"({fm_eff:.4g} N) must be above controller.F_d = {self.controller.F_d:g} N, or the "
+                             f"clamp keeps the force below the set point; raise safety.clamp_fraction, "
+                             f"safety.force_max or safety.force_factor (-)")
         uses_samples = "samples" in (self.surface.profile, self.surface.reference_profile)
         if uses_samples and not self.surface.samples:
             raise ValueError("@surface.samples@''@must name a CSV file when a profile is 'samples' (path)")

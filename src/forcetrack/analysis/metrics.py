@@ -41,6 +41,7 @@ class MetricsAccumulator:
         self._all_contacted = False
         self._overshoot_open = True
         self._t_last = 0.0
+        self._frozen: Any = None  # (members frozen, their metrics) after freeze()
         self._scalar = shape == () and np.ndim(F_d) == 0 and np.ndim(band) == 0
         if self._scalar:  # a single run: the same arithmetic on Python floats
             self._s = [0.0, 0.0, 0, math.nan, -math.inf, math.nan]  # sumsq absmax nloss t_contact overshoot t_last_out
@@ -106,8 +107,30 @@ class MetricsAccumulator:
             self._nss += 1
         self._t_last = t
 
+    def freeze(self, mask: Any, stiffness_estimate: Any = None) -> None:
+        """Keep the members of ``mask`` (a bool array of the batch shape) at their metrics as of now
+        (a member the supervisor stopped): :meth:`result` gives those from then on."""
+        now = self._result(stiffness_estimate)
+        frozen = self._frozen
+        if frozen is None:
+            self._frozen = frozen = (np.zeros(self._sumsq.shape, bool), {k: v.copy() for k, v in now.items()})
+        held, values = frozen
+        new = np.asarray(mask, bool) & ~held
+        for k, v in now.items():
+            values[k][new] = v[new]
+        held |= new
+
     def result(self, stiffness_estimate: Any = None) -> dict[str, np.ndarray]:
-        """Metric name -> array of the batch shape (NaN where a metric is undefined)."""
+        """Metric name -> array of the batch shape (NaN where a metric is undefined); members
+        frozen by :meth:`freeze` at their values then."""
+        out = self._result(stiffness_estimate)
+        frozen = self._frozen
+        if frozen is not None:
+            held, values = frozen
+            out = {k: np.where(held, values[k], v) for k, v in out.items()}
+        return out
+
+    def _result(self, stiffness_estimate: Any = None) -> dict[str, np.ndarray]:
         self._sync()
         n = max(self._nss, 1)
         contacted = ~np.isnan(self._t_contact)

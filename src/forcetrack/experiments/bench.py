@@ -40,6 +40,7 @@ import numpy as np
 from ..analysis.metrics import to_json_value
 from ..errors import SafetyStop
 from ..laws import LAWS, law_parameters
+from ..safety import STUDY_LIMITS
 from ..run import simulate, simulate_batch
 from ..scenario import Scenario, scenario_from_dict
 
@@ -68,9 +69,12 @@ class BenchScenario:
 
 
 def _axis_base() -> dict[str, Any]:
+    """The axis benchmark's base: the paper's 1-D model as published, so with the supervisor's
+    command limits opened (``safety.STUDY_LIMITS``; its NaN and finite checks stay)."""
     return {"name": "bench", "controller": {"law": "admittance", "M_r": 1.0, "B_r": 40.0, "K_r": 0.0,
                                             "F_d": 50.0, "K_e_nominal": 5000.0},
-            "environment": {"K_e": 5000.0}, "run": {"duration": 10.0}}
+            "environment": {"K_e": 5000.0}, "run": {"duration": 10.0},
+            "safety": {k.split(".", 1)[1]: v for k, v in STUDY_LIMITS.items()}}
 
 
 CATALOG: tuple[BenchScenario, ...] = (

@@ -36,6 +36,7 @@ from .. import plots
 from ..analysis.metrics import METRIC_KEYS
 from ..laws import oiac
 from ..plants.surfaces import Profile
+from ..safety import STUDY_LIMITS
 from ..io.results import Trace
 from ..run import BatchResult, simulate_batch
 from ..scenario import Scenario
@@ -231,7 +232,7 @@ def section4_base(surface: str, variant: str = DEFAULT_VARIANT, force_source: st
     if surface not in K_R_SETS:
         raise ValueError(f"surface {surface!r}: allowed {SURFACES}")
     sc = base if base is not None else default_scenario()
-    ov: dict[str, Any] = dict(SECTION4_PARAMETERS)
+    ov: dict[str, Any] = {**SECTION4_PARAMETERS, **STUDY_LIMITS}  # the model as published (safety.STUDY_LIMITS)
     ov.update({"name": f"section4-{surface}-{variant}-{force_source}", "surface.profile": surface,
                "surface.reference_profile": surface, "controller.variant": variant,
                "controller.force_source": force_source, "robot.start_gap": float(start_gap)})

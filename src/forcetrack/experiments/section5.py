@@ -48,6 +48,7 @@ from ..analysis.servo import ServoStep, servo_step_response
 from ..arm_run import PHASES, simulate_arm
 from ..paths import plan, trapezoid_duration
 from ..runtime.build import MATERIAL, make_part
+from ..safety import STUDY_LIMITS
 from ..scenario import Scenario
 from . import reproduction_file, update_marked_block
 
@@ -133,8 +134,7 @@ TRACK = PHASES.index("track")
 #: the study allows the loop and opens the force limit (10 F_d), the contact-loss time and the command
 #: bounds (their clamps would change the oscillation), so that
 #: what the paper's gains do here shows in its figures instead of a stop.
-PAPER_GAINS_SAFETY = {"safety.allow_unstable": True, "safety.force_max": 100.0, "safety.contact_lost_max": 60.0,
-                      "safety.speed_max": 5.0, "safety.accel_max": 1e4, "safety.tcp_speed_max": 5.0}
+PAPER_GAINS_SAFETY = {**STUDY_LIMITS, "safety.allow_unstable": True, "safety.force_max": 100.0}
 
 
 #: the damping of the default arm scenarios (stable by the check on both parts)

@@ -104,24 +104,35 @@ def workspace_box(sc: Any, part: Part, margin: float) -> tuple[tuple[float, floa
     return (tuple(float(v) for v in lo), tuple(float(v) for v in hi))  # type: ignore[return-value]
 
 
-def safety_limits(sc: Any, task: PolishingTask | None = None, capability: float | None = None) -> SafetyLimits:
+def safety_limits(sc: Any, task: PolishingTask | None = None, capability: float | None = None,
+                  values: dict[str, dict[str, Any]] | None = None) -> SafetyLimits:
     """The supervisor's limits of a scenario (``[safety]``, ``sensor.range``): force_max = the key,
     or force_factor F_d, never above the sensor's range or ``capability`` (N, what the arm can
-    press: ``check_before_moving``); the workspace box around the part (arm scenarios)."""
-    s, F_d = sc.safety, sc.controller.F_d
-    caps = [s.force_max if s.force_max > 0.0 else s.force_factor * F_d]
-    if sc.sensor.range > 0.0:
-        caps.append(sc.sensor.range)
+    press: ``check_before_moving``); the workspace box around the part (arm scenarios).
+
+    ``values``: an axis batch's sections ("controller", "safety", "sensor": key -> value or an
+    array over the batch, as ``run._values`` gives them); the limits then hold arrays where a key
+    varies (F_d, force_max, ...)."""
+    v = values or {}
+    s = v.get("safety") or sc.safety.model_dump()
+    F_d = (v.get("controller") or {}).get("F_d", sc.controller.F_d)
+    rng = (v.get("sensor") or {}).get("range", sc.sensor.range)
+    arrays = any(np.ndim(x) for x in (F_d, rng, *s.values()))
+    low = np.minimum if arrays else min
+    force_max = np.where(np.asarray(s["force_max"]) > 0.0, s["force_max"], np.multiply(s["force_factor"], F_d)) \
+        if arrays else (s["force_max"] if s["force_max"] > 0.0 else s["force_factor"] * F_d)
+    force_max = low(force_max, np.where(np.asarray(rng) > 0.0, rng, np.inf)) if arrays else \
+        (min(force_max, rng) if rng > 0.0 else force_max)
     if capability is not None and math.isfinite(capability):
-        caps.append(capability)
-    box = workspace_box(sc, task.told if task is not None else make_part(sc), s.workspace_margin) \
+        force_max = low(force_max, capability)
+    box = workspace_box(sc, task.told if task is not None else make_part(sc), s["workspace_margin"]) \
         if sc.robot.plant != "axis" else None
     return SafetyLimits(
-        Ts=sc.run.Ts, F_d=F_d, force_max=min(caps), clamp_fraction=s.clamp_fraction, speed_max=s.speed_max,
-        accel_max=s.accel_max, tcp_speed_max=s.tcp_speed_max, box=box, contact_lost_max=s.contact_lost_max,
-        contact_level=s.contact_level, stale_periods=s.stale_periods, frozen_periods=s.frozen_periods,
-        spike_max=s.spike_max, spike_periods=s.spike_periods, overruns_max=s.overruns_max,
-        sensor_range=sc.sensor.range, retreat_speed=s.retreat_speed, retreat_distance=s.retreat_distance)
+        Ts=sc.run.Ts, F_d=F_d, force_max=force_max, clamp_fraction=s["clamp_fraction"], speed_max=s["speed_max"],
+        accel_max=s["accel_max"], tcp_speed_max=s["tcp_speed_max"], box=box, contact_lost_max=s["contact_lost_max"],
+        contact_level=s["contact_level"], stale_periods=s["stale_periods"], frozen_periods=s["frozen_periods"],
+        spike_max=s["spike_max"], spike_periods=s["spike_periods"], overruns_max=s["overruns_max"],
+        sensor_range=rng, retreat_speed=s["retreat_speed"], retreat_distance=s["retreat_distance"])
 
 
 def _tool_axis(task: PolishingTask) -> tuple[float, float, float]:

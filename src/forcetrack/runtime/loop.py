@@ -48,6 +48,7 @@ from ..io.results import ARM_COLUMNS as LOG_COLUMNS
 from ..io.results import ARM_UNITS as LOG_UNITS
 from ..laws import Reference
 from ..sensing import Tare
+from ..safety.batch import BatchSupervisor
 from ..safety.supervisor import Supervisor
 from ..task.polishing import PHASES, PolishingTask
 from .clocks import PeriodStats, SimClock, period_metrics
@@ -181,8 +182,9 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
     law_step, update = law.step, acc.update
     exchange = backend.exchange
     shaped = ctl.shape != ()
-    sup = Supervisor(ctl.safety) if ctl.safety is not None else None
+    sup = Supervisor(ctl.safety) if ctl.safety is not None and not shaped else None
     guard = sup is not None  # checks on (off in a safety retreat)
+    bsup = BatchSupervisor(ctl.safety, ctl.shape) if ctl.safety is not None and shaped else None  # the axis
     rescue = False  # a safety retreat is under way
     contact_F = ctl.safety.contact_level * F_d if sup is not None else 0.0
     min_clear, lifts = 0.5 * times.start_gap, 0  # the clearance the tare needs, m
@@ -203,6 +205,8 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
             F_meas = sense(st)
             if guard:
                 F_meas = sup.reading(st.t, F_meas, st.wrench, F_meas - zero > contact_F)
+            elif bsup is not None:
+                F_meas = bsup.reading(st.t, F_meas)
             F_read = F_meas - zero
             if stages:
                 F_ctrl, fstate = chain_step(filt, fstate, F_read)
@@ -255,7 +259,20 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
                 update(st.t, F_m, phase == TRACK and (steady_from is None or st.t >= steady_from - 1e-12))
             if guard:  # the supervisor: the force, the command along the normal, then its target
                 sup.force(st.t, F_read, phase == TRACK)  # (a fast true rise is spikes in a row: a retreat)
-                X_cmd = sup.command(st.t, float(X_cmd))
+                X_sent = sup.command(st.t, float(X_cmd))
+                if X_sent != X_cmd and (phase == TRACK or phase == DWELL):  # clamped: the law goes on
+                    state = state._replace(X_t=X_sent, Xdot_t=sup.rate)  # from the command sent (anti-windup)
+                X_cmd = X_sent
+            elif bsup is not None:  # the axis: each member on its own (a tripped one held or retreating)
+                X_cmd = bsup.check(st.t, F_read, X_cmd, X_a, ref.X_e)
+                if bsup.clamped.any():  # the law goes on from the command sent (anti-windup)
+                    c = bsup.clamped
+                    state = state._replace(X_t=np.where(c, X_cmd, state.X_t),
+                                           Xdot_t=np.where(c, bsup.rate, state.Xdot_t))
+                if bsup.new.any():
+                    acc.freeze(bsup.new, law.stiffness_estimate(state))
+                if bsup.all_tripped and bsup.done:  # every member stopped and still: the run is over
+                    break
             p_n = frame(tau)
             target = target_of(p_n[0], p_n[1], X_cmd if shaped else float(X_cmd))
             if guard:
@@ -336,6 +353,10 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
             verdict["reason"] = stopped
         verdict.update(sup.counts)
         verdict["limits"] = ctl.safety.describe()
+    elif bsup is not None:
+        verdict = bsup.verdicts()
+        if stopped is not None:
+            verdict["reason"] = stopped
     raw["force_true_max"] = m["force_true_max"] if shaped else np.asarray(
         np.nan if m["force_true_max"] is None else m["force_true_max"])
     out = LoopOutcome(m, rows, t_end, wall, stopped, link, raw, verdict)

@@ -79,13 +79,36 @@ def loop_verdict(sc: Any) -> tuple[str | None, dict[str, Any]]:
     rep = measured_stability(sc)
     if rep.get("stable"):
         return None, rep
-    c, e = sc.controller, sc.environment
     if rep.get("servo_unmodelled"):
         return rep["note"], rep
-    lo, hi = rep.get("B_r_min"), rep.get("B_r_max")
     servo = rep.get("servo_measured", {})
-    where = (f"for this arm (servo measured: {servo.get('delay_steps', '?')} period(s) of delay + a "
-             f"{1e3 * servo.get('servo_lag', math.nan):.3g} ms lag) and K_e = {e.K_e:g} N/m")
+    return _refusal(sc, rep, f"for this arm (servo measured: {servo.get('delay_steps', '?')} period(s) of delay "
+                             f"+ a {1e3 * servo.get('servo_lag', math.nan):.3g} ms lag)"), rep
+
+
+def axis_loop_verdict(sc: Any) -> tuple[str | None, dict[str, Any] | None]:
+    """(refusal or None, the report or None) of a 1-D axis scenario: the loop's analysis
+    (``analysis.stability``) with the axis's own servo model (``robot.servo_lag``,
+    ``robot.delay_steps``: the axis is that model, nothing to measure). The report (with the B_r
+    limits the refusal names) is computed only for an unstable loop; a stable one costs one
+    analysis (about 30 ms)."""
+    from ..analysis.stability import loop_analysis, stability_report
+
+    if loop_analysis(sc, search=False).stable:
+        return None, None
+    rep = stability_report(sc)
+    if rep.get("stable"):  # (the search's verdict is the same analysis: kept for safety)
+        return None, rep
+    r = sc.robot
+    return _refusal(sc, rep, f"for this axis (servo: {r.delay_steps} period(s) of delay + a "
+                             f"{1e3 * r.servo_lag:.3g} ms lag)"), rep
+
+
+def _refusal(sc: Any, rep: dict[str, Any], where: str) -> str:
+    """The one line of an unstable loop's refusal: the B_r limit broken, else the spectral radius."""
+    c, e = sc.controller, sc.environment
+    lo, hi = rep.get("B_r_min"), rep.get("B_r_max")
+    where = f"{where} and K_e = {e.K_e:g} N/m"
     if lo is not None and math.isfinite(lo) and c.B_r < lo:
         why = f"controller.B_r = {c.B_r:g} N s/m is below the smallest stable {lo:.3g} N s/m {where}"
     elif hi is not None and math.isfinite(hi) and c.B_r > hi:
@@ -93,4 +116,4 @@ def loop_verdict(sc: Any) -> tuple[str | None, dict[str, Any]]:
     else:
         why = (f"the loop of controller.law = {c.law!r} is unstable {where} (spectral radius "
                f"{rep.get('spectral_radius', math.nan):.4f})")
-    return why, rep
+    return why

@@ -25,7 +25,9 @@ import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
-__all__ = ["RULES", "Rule", "SafetyLimits", "Supervisor", "Trip"]
+import numpy as np
+
+__all__ = ["RULES", "Rule", "SafetyLimits", "Supervisor", "Trip", "STUDY_LIMITS"]
 
 
 class Rule(NamedTuple):
@@ -63,12 +65,22 @@ RULES: tuple[Rule, ...] = (
 )
 _BY_NAME = {r.name: r for r in RULES}
 
+#: [safety] overrides for model studies that run a model as published (the paper's Sects. 4-5, the
+#: axis benchmark): an unstable loop allowed (the study shows what it does), the command's speed and
+#: acceleration limits, the TCP's speed and the contact watch opened to their bounds, the force
+#: limit at 20 F_d. The checks for a non-finite reading or
+#: command stay. The paper's 1-D model closes its start gap at up to 1.2 m/s and 100 m/s^2
+#: (measured on ``paper-curved-case2``, every law), which the default limits clamp.
+STUDY_LIMITS: dict[str, Any] = {"safety.allow_unstable": True, "safety.force_factor": 20.0, "safety.contact_lost_max": 60.0,
+                                "safety.speed_max": 5.0, "safety.accel_max": 1e4, "safety.tcp_speed_max": 5.0}
+
 
 @dataclass(frozen=True)
 class SafetyLimits:
     """The supervisor's numbers (SI units; see docs/safety.md). ``box``: the workspace as
     ((x_min, y_min, z_min), (x_max, y_max, z_max)) in m, base frame, or None (not checked);
-    ``sensor_range`` 0 and ``frozen_periods`` 0: not checked."""
+    ``sensor_range`` 0 and ``frozen_periods`` 0: not checked. On an axis batch a number may be an
+    array over the batch (``safety.batch``)."""
 
     Ts: float
     F_d: float
@@ -96,7 +108,10 @@ class SafetyLimits:
         out["box"] = None if self.box is None else [list(self.box[0]), list(self.box[1])]
         return out
 
-    def spike(self) -> float:
+    def spike(self) -> Any:
+        """The spike limit (N): spike_max, or force_max / 2 when it is 0 (arrays over an axis batch)."""
+        if np.ndim(self.spike_max) or np.ndim(self.force_max):
+            return np.where(np.asarray(self.spike_max) > 0.0, self.spike_max, 0.5 * np.asarray(self.force_max))
         return self.spike_max if self.spike_max > 0.0 else 0.5 * self.force_max
 
 
@@ -255,6 +270,11 @@ class Supervisor:
             self.counts["clamps"] += 1
         self._X2, self._X1 = X1, out
         return out
+
+    @property
+    def rate(self) -> float:
+        """The speed of the last commands sent along the normal (m/s)."""
+        return (self._X1 - self._X2) / self.limits.Ts
 
     def sent(self, X: float) -> None:
         """A command the task made itself (the approach, a retreat): the history for the bounds."""
