@@ -9,8 +9,9 @@ from forcetrack.laws import LAWS, law_parameters
 from forcetrack.run import simulate, simulate_batch
 from forcetrack.scenario import scenario_from_dict
 
+#: (a key's effect is shown on the model as it is: an unstable setting runs, the check allows it)
 BASE = {"surface": {"profile": "curved", "reference_profile": "flat", "feed": 0.05},
-        "sensor": {"resolution": 0.0}, "run": {"duration": 2.0}}
+        "sensor": {"resolution": 0.0}, "run": {"duration": 2.0}, "safety": {"allow_unstable": True}}
 
 
 def _sc(law, **controller):

@@ -125,7 +125,7 @@ def test_every_key_is_honoured(key, example_path, tmp_path):
         return {k: (str(tmp_path / "bump.csv") if v == "SAMPLES" else str(tmp_path / "flat.csv")
                     if v == "SAMPLES_FLAT" else v) for k, v in d.items()}
 
-    base = load_scenario(example_path, {"run.duration": 2.0})
+    base = load_scenario(example_path, {"run.duration": 2.0, "safety.allow_unstable": True})  # (a key may destabilise)
     a = simulate(base.with_overrides(fix(BASELINE.get(key, {}))), trace=True)
     b = simulate(base.with_overrides(fix(HONOURED[key])), trace=True)
     fa, fb = _fingerprint(a), _fingerprint(b)

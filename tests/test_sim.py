@@ -70,7 +70,8 @@ def test_told_offset_costs_only_K_r_times_offset():
 
 
 def test_batch_member_equals_single_run(example_path):
-    sc = load_scenario(example_path, {"run.duration": 2.0, "sensor.noise_std": 0.0})
+    # (member 2 is an unstable loop: the single run's check before moving is allowed to run it)
+    sc = load_scenario(example_path, {"run.duration": 2.0, "sensor.noise_std": 0.0, "safety.allow_unstable": True})
     ov = {"controller.K_r": [0.1, 1.0, 1.75], "environment.K_e": [4000.0, 5000.0, 9000.0],
           "controller.compensation": [True, False, True], "robot.servo_lag": [0.0, 0.004, 0.01]}
     b = simulate_batch(sc, ov, trace=True)

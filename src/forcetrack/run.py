@@ -34,7 +34,6 @@ from .log import open_log
 from .backends.axis import AxisBackend
 from .plants import AxisPlant, Profile, Sensor, read_samples
 from .plants.contact import static_penetration
-from .runtime.build import safety_limits, with_faults
 from .runtime.loop import ControlSpec, run_task
 from .scenario import Scenario
 from .task.axis import AxisTask
@@ -236,6 +235,8 @@ def _execute(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...
     """The axis batch on the runtime loop (``runtime.loop.run_task``), on the sim clock, under the
     axis supervisor (``safety.batch``): the metrics, the trace (up to the end), the stop of the
     whole batch if one ended it, the supervisor's verdicts per member and the end time (s)."""
+    from .runtime.build import safety_limits, with_faults  # (here: build imports MuJoCo, the axis needs none)
+
     Ts = base.run.Ts
     c = _values(base, ov, "controller")
     law = get_law(c["law"])
