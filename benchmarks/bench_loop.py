@@ -16,7 +16,10 @@ For the curved and the complex part (``paper-ur5e-curved``, ``paper-ur5e-complex
 
 Speed is reported as a ratio against the baseline run in the same process, so the figures compare
 across machines: the 50x target is a loop / physics ratio of about 3.3 where the physics alone runs
-at ~165x. Run: python benchmarks/bench_loop.py [--repeats 3]
+at ~165x. The command path is pinned (the scenarios' defaults may change): ``--servo pd`` the joint
+PD servos following the IK (B_r 130), ``--servo ur`` UR's servoJ model in front of them (lookahead
+0.03 s, gain 2000, B_r 400), ``--servo both`` (the default) each in turn.
+Run: python benchmarks/bench_loop.py [--repeats 3] [--servo pd|ur|both]
 """
 
 from __future__ import annotations
@@ -34,6 +37,12 @@ from forcetrack.runtime.build import control_spec, make_task, mujoco_config
 from forcetrack.runtime.loop import run_task
 
 PARTS = (("curved", "paper-ur5e-curved"), ("complex", "paper-ur5e-complex"))
+#: the command paths, pinned (whatever the scenarios' defaults are)
+SERVOS = {
+    "pd": {"robot.servo_model": "pd", "controller.B_r": 130.0},
+    "ur": {"robot.servo_model": "ur", "robot.lookahead_time": 0.03, "robot.servo_gain": 2000.0,
+           "controller.B_r": 400.0, "safety.allow_unstable": True},
+}
 
 
 class _Recording(MujocoArm):
@@ -77,12 +86,16 @@ def physics_alone(arm: MujocoArm, inputs, final) -> tuple[float, bool]:  # type:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=3, help="runs of each measurement (the median is shown)")
+    ap.add_argument("--servo", choices=("pd", "ur", "both"), default="both", help="the command path (pinned)")
+    ap.add_argument("--parts", default="curved,complex", help="which parts, comma separated")
     args = ap.parse_args()
     print(f"forcetrack {getattr(ft, '__version__', '')}  mujoco {mujoco.__version__}  numpy {np.__version__}  "
           f"(median of {args.repeats} runs each; each loop run is followed by its physics-alone replay, "
           "and the ratio is taken per pair)")
-    for label, name in PARTS:
-        sc = ft.load_scenario(name)
+    servos = ("pd", "ur") if args.servo == "both" else (args.servo,)
+    wanted = args.parts.split(",")
+    for servo, (label, name) in ((s, part) for s in servos for part in PARTS if part[0] in wanted):
+        sc = ft.load_scenario(name).with_overrides(SERVOS[servo])
         Ts = sc.run.Ts
         cfg, inputs, final, n_sub = recorded_inputs(sc)
         periods = len(inputs) // n_sub
@@ -98,7 +111,7 @@ def main() -> None:
             exact = exact and ok
         med = statistics.median
         L, P = med(loop), med(phys)
-        print(f"\n{label} part ({name}): {periods} periods of {Ts * 1e3:g} ms, "
+        print(f"\n{label} part ({name}, servo {servo}): {periods} periods of {Ts * 1e3:g} ms, "
               f"{n_sub} physics steps each")
         print(f"  real-time factor, in-process loop : {med(rtf):6.1f}x  (runs: {', '.join(f'{v:.1f}' for v in rtf)})")
         print(f"  real-time factor, physics alone   : {Ts / P:6.1f}x  "

@@ -140,6 +140,41 @@ def step(p: Params, s: State, F: Any, ref: Reference, X_a: Any = None) -> tuple[
     return X_t, State(X_t, Xdot_t, Ks, Kh, dF, singular)
 
 
+_new_tuple = tuple.__new__
+
+
+def step_scalar(p: Params, s: State, F: Any, ref: Reference, X_a: Any = None) -> tuple[Any, State]:
+    """:func:`step` for one robot (every number of p, s, ref and F a scalar): the same operations in
+    the same order on Python floats, bit for bit (tests/test_loop_fast.py). :func:`step` is the
+    reference, and the path of a batch. Returns (X_t [m], state)."""
+    M_r, B_r, K_r, F_d, K_e, c, Ts, variant, source = p
+    X_e, X_d, Xdot_d, Xddot_d = ref
+    X_t, Xdot_t, Ks, Kh = s[0], s[1], s[2], s[3]
+    # identify(): Eqs. 21-22, the previous estimates held at the singularity
+    den = K_r * (X_e - X_d) - F_d
+    singular = abs(den) <= SINGULAR_GUARD * F_d
+    if not singular:
+        Ks, Kh = K_e * F_d / den, F_d * K_r / den
+    F_star = F if source == "measured" else abs(Ks) * (X_t - X_e)
+    dF = F_d - F_star + c * B_r * Xdot_d  # Eqs. 23-24
+    if variant == "as-printed":
+        Xddot = Xddot_d + (dF - B_r * (Xdot_t - 2.0 * Xdot_d) - K_r * X_d) / M_r
+    else:
+        Xddot = Xddot_d + (dF - B_r * Xdot_t - K_r * (X_t - X_d)) / M_r
+    Xdot_t = Xdot_t + Xddot * Ts  # semi_implicit_euler()
+    X_t = X_t + Xdot_t * Ts
+    return X_t, _new_tuple(State, (X_t, Xdot_t, Ks, Kh, dF, singular))
+
+
+#: the step step_scalar gives to the bit (a loop takes step_scalar only while law.step is still it)
+step_scalar.of = step  # type: ignore[attr-defined]
+
+
+def scalar(p: Params, ref: Reference) -> bool:
+    """Whether :func:`step_scalar` applies: every number of p and ref a scalar (one robot)."""
+    return all(isinstance(v, str) or np.ndim(v) == 0 for v in (*p, *ref))
+
+
 def stiffness_estimate(s: State) -> Any:
     """|K*_e| in N/m: the paper's "absolute value" online stiffness."""
     return abs(s.K_star)

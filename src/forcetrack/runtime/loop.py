@@ -182,7 +182,15 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
     law_step, update = law.step, acc.update
     exchange = backend.exchange
     shaped = ctl.shape != ()
+    # one robot whose law has a step on floats (the same arithmetic as its step, bit for bit; not
+    # where its step was replaced) and a reference that holds still: that step
+    step_scalar = getattr(law, "step_scalar", None)
+    if (step_scalar is not None and getattr(step_scalar, "of", None) is law_step and not shaped
+            and ref_at is None and law.scalar(p, ref)):
+        law_step = step_scalar
     sup = Supervisor(ctl.safety) if ctl.safety is not None and not shaped else None
+    if sup is not None:
+        sup_reading, sup_force_command, sup_target = sup.reading, sup.force_command, sup.target
     guard = sup is not None  # checks on (off in a safety retreat)
     bsup = BatchSupervisor(ctl.safety, ctl.shape) if ctl.safety is not None and shaped else None  # the axis
     rescue = False  # a safety retreat is under way
@@ -202,11 +210,12 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
         clock.start()
         while k < max_steps:
             pt, n = p_n
+            t = st.t
             F_meas = sense(st)
             if guard:
-                F_meas = sup.reading(st.t, F_meas, st.wrench, F_meas - zero > contact_F)
+                F_meas = sup_reading(t, F_meas, st.wrench, F_meas - zero > contact_F)
             elif bsup is not None:
-                F_meas = bsup.reading(st.t, F_meas)
+                F_meas = bsup.reading(t, F_meas)
             F_read = F_meas - zero
             if stages:
                 F_ctrl, fstate = chain_step(filt, fstate, F_read)
@@ -225,7 +234,7 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
                     # there; lift the command by the sag and settle again, or stop
                     lifts += 1
                     if lifts > SAG_LIFTS:
-                        sup.clearance(st.t, -X_a, min_clear)
+                        sup.clearance(t, -X_a, min_clear)
                     else:
                         X_hold -= X_a + times.start_gap
                         t_phase, tare = -Ts, Tare()
@@ -256,15 +265,15 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
             elif F_m > F_max_seen:
                 F_max_seen = F_m
             if phase != RETREAT:
-                update(st.t, F_m, phase == TRACK and (steady_from is None or st.t >= steady_from - 1e-12))
+                update(t, F_m, phase == TRACK and (steady_from is None or t >= steady_from - 1e-12))
             if guard:  # the supervisor: the force, the command along the normal, then its target
-                sup.force(st.t, F_read, phase == TRACK)  # (a fast true rise is spikes in a row: a retreat)
-                X_sent = sup.command(st.t, float(X_cmd))
+                # (a fast true rise is spikes in a row: a retreat)
+                X_sent = sup_force_command(t, F_read, phase == TRACK, float(X_cmd))
                 if X_sent != X_cmd and (phase == TRACK or phase == DWELL):  # clamped: the law goes on
                     state = state._replace(X_t=X_sent, Xdot_t=sup.rate)  # from the command sent (anti-windup)
                 X_cmd = X_sent
             elif bsup is not None:  # the axis: each member on its own (a tripped one held or retreating)
-                X_cmd = bsup.check(st.t, F_read, X_cmd, X_a, ref.X_e)
+                X_cmd = bsup.check(t, F_read, X_cmd, X_a, ref.X_e)
                 if bsup.clamped.any():  # the law goes on from the command sent (anti-windup)
                     c = bsup.clamped
                     state = state._replace(X_t=np.where(c, X_cmd, state.X_t),
@@ -276,7 +285,7 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
             p_n = frame(tau)
             target = target_of(p_n[0], p_n[1], X_cmd if shaped else float(X_cmd))
             if guard:
-                sup.target(st.t, target.pos)
+                sup_target(t, target.pos)
                 if sup.trip is not None:
                     if sup.trip.action != "retreat":
                         stopped = sup.trip.message
@@ -289,17 +298,17 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
                     step_app, retreat = ctl.safety.retreat_speed * Ts, ctl.safety.retreat_distance
                     target = target_of(p_n[0], p_n[1], X_cmd)
             elif not rescue and not _finite(target):
-                stopped = f"command: the law's command X_t = {_show(X_cmd)} at t = {st.t:.4f} s is not finite"
+                stopped = f"command: the law's command X_t = {_show(X_cmd)} at t = {t:.4f} s is not finite"
                 break
             if timed:
                 start, compute, late = clock.wait()
                 if record_periods:
                     periods.add(start, compute, late)
                     if guard and wall_clock:
-                        sup.late(st.t, late)
+                        sup.late(t, late)
             if want_rows:
                 K = law.stiffness_estimate(state)
-                row = {"t": st.t, "phase": float(phase), "tau": tau,
+                row = {"t": t, "phase": float(phase), "tau": tau,
                        "X_e": truth(pt, n) if truth is not None else math.nan, "X_e_told": ref.X_e,
                        "X_d": ref.X_d, "Xdot_d": ref.Xdot_d,
                        "X_t": X_cmd, "X_a": X_a, "F_true": st.F_true, "F": F_read, "F_ctrl": F_ctrl,

@@ -133,6 +133,9 @@ class Trip(NamedTuple):
                 "limit": _json(self.limit), "unit": self.unit, "action": self.action, "reason": self.message}
 
 
+_INF = math.inf
+
+
 def _json(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
@@ -167,6 +170,11 @@ class Supervisor:
         self._near_limit = False
         self._lost_since = math.nan
         self._late = 0
+        # the limits the per-period rules read, as attributes of their own (a frozen dataclass's
+        # field costs a lookup more)
+        self._force_max, self._box = lim.force_max, lim.box
+        self._stale_periods, self._sensor_range = lim.stale_periods, lim.sensor_range
+        self._frozen_periods, self._spike_periods = lim.frozen_periods, lim.spike_periods
 
     # -- the rules --------------------------------------------------------------------------
     def _trip(self, rule: str, t: float, value: float, limit: float, text: str) -> None:
@@ -180,31 +188,31 @@ class Supervisor:
         """The raw force reading F (N) along the tool axis at robot time t (s), from ``wrench`` (a
         sequence, compared to the bit for a frozen sensor): NaN, stale, saturated, frozen, spikes.
         Returns the reading the law may use (the last good one after a rejected spike)."""
-        if F != F or F in (math.inf, -math.inf):
+        if not -_INF < F < _INF:  # F != F or F in (inf, -inf)
             self._trip("sensor_nan", t, F, math.nan, f"the force reading is {F!r} at t = {t:.4f} s")
             return F
-        lim = self.limits
         if t <= self._t_last:
             self._stale += 1
-            if self._stale >= lim.stale_periods:
-                self._trip("sensor_stale", t, self._stale, lim.stale_periods,
+            if self._stale >= self._stale_periods:
+                self._trip("sensor_stale", t, self._stale, self._stale_periods,
                            f"the robot's state has not advanced for {self._stale} periods (limit "
-                           f"{lim.stale_periods}) at t = {t:.4f} s")
+                           f"{self._stale_periods}) at t = {t:.4f} s")
         else:
             self._stale = 0
             self._t_last = t
-        z = lim.sensor_range
+        z = self._sensor_range
         if z > 0.0 and abs(F) >= z:
             self._trip("sensor_saturated", t, abs(F), z,
                        f"the reading {_fmt(F)} N is at the sensor's range {z:g} N at t = {t:.4f} s")
-        if lim.frozen_periods:
-            w = wrench.tolist() if hasattr(wrench, "tolist") else list(wrench)
+        frozen_periods = self._frozen_periods
+        if frozen_periods:
+            w = wrench.tolist() if type(wrench) is np.ndarray or hasattr(wrench, "tolist") else list(wrench)
             if in_contact and w == self._w_last and self._stale == 0:
                 self._frozen += 1
-                if self._frozen >= lim.frozen_periods:
-                    self._trip("sensor_frozen", t, self._frozen, lim.frozen_periods,
+                if self._frozen >= frozen_periods:
+                    self._trip("sensor_frozen", t, self._frozen, frozen_periods,
                                f"in contact the wrench has not changed for {self._frozen} periods (limit "
-                               f"{lim.frozen_periods}) at t = {t:.4f} s")
+                               f"{frozen_periods}) at t = {t:.4f} s")
             else:
                 self._frozen = 0
             self._w_last = w
@@ -212,8 +220,8 @@ class Supervisor:
         if good == good and abs(F - good) > self._spike:
             self.counts["spikes_rejected"] += 1
             self._spikes += 1
-            if self._spikes >= lim.spike_periods:
-                self._trip("sensor_spikes", t, self._spikes, lim.spike_periods,
+            if self._spikes >= self._spike_periods:
+                self._trip("sensor_spikes", t, self._spikes, self._spike_periods,
                            f"{self._spikes} readings in a row jumped by more than {self._spike:.4g} N "
                            f"(the last {_fmt(F - good)} N) at t = {t:.4f} s")
             return good
@@ -271,6 +279,35 @@ class Supervisor:
         self._X2, self._X1 = X1, out
         return out
 
+    def force_command(self, t: float, F: float, on_path: bool, X: float) -> float:
+        """:meth:`force` (t, F, on_path), then :meth:`command` (t, X), in one call (the loop's, every
+        period): the same rules in the same order, the same trips and counts. Returns the command
+        to send."""
+        # force(): its common case here (below the limit, in contact or off the path), else itself
+        if F > self._force_max or (on_path and F < self._contact_F):
+            self.force(t, F, on_path)
+        else:
+            self._near_limit = F > self._clamp_F
+            self._lost_since = math.nan
+        # command(): a finite command after the first, here; else command() itself
+        X1 = self._X1
+        if not -_INF < X < _INF or X1 != X1:  # X not finite, or the first command
+            return self.command(t, X)
+        X2 = self._X2
+        out = X
+        d, dmax = X - X1, self._dmax
+        if d > dmax or d < -dmax:
+            out = X1 + math.copysign(dmax, d)
+        dd, ddmax = (out - X1) - (X1 - X2), self._ddmax
+        if dd > ddmax or dd < -ddmax:
+            out = X1 + (X1 - X2) + math.copysign(ddmax, dd)
+        if self._near_limit and out > X1:
+            out = X1
+        if out != X:
+            self.counts["clamps"] += 1
+        self._X2, self._X1 = X1, out
+        return out
+
     @property
     def rate(self) -> float:
         """The speed of the last commands sent along the normal (m/s)."""
@@ -282,24 +319,26 @@ class Supervisor:
 
     def target(self, t: float, pos: Any) -> None:
         """The TCP target position (m, base frame): its speed and the workspace box."""
-        p = pos.tolist() if hasattr(pos, "tolist") else [float(v) for v in pos]
-        if not math.isfinite(p[0] + p[1] + p[2]):  # a NaN passes every comparison below
+        p = pos.tolist() if type(pos) is np.ndarray or hasattr(pos, "tolist") else [float(v) for v in pos]
+        p0, p1, p2 = p[0], p[1], p[2]
+        s = p0 + p1 + p2
+        if not -_INF < s < _INF:  # not finite: a NaN passes every comparison below
             self._trip("command_finite", t, math.nan, math.nan,
                        f"the TCP target {p} m at t = {t:.4f} s is not finite")
             return
         last = self._pos_last
         self._pos_last = p
-        lim = self.limits
         if last is not None:
-            step = math.sqrt((p[0] - last[0]) ** 2 + (p[1] - last[1]) ** 2 + (p[2] - last[2]) ** 2)
+            step = math.sqrt((p0 - last[0]) ** 2 + (p1 - last[1]) ** 2 + (p2 - last[2]) ** 2)
             if step > self._tcp_step:
+                lim = self.limits
                 self._trip("tcp_speed_max", t, step / lim.Ts, lim.tcp_speed_max,
                            f"the TCP target moves at {step / lim.Ts:.4g} m/s, above safety.tcp_speed_max = "
                            f"{lim.tcp_speed_max:g} m/s, at t = {t:.4f} s")
-        box = lim.box
+        box = self._box
         if box is not None:
             lo, hi = box
-            out = max(lo[0] - p[0], p[0] - hi[0], lo[1] - p[1], p[1] - hi[1], lo[2] - p[2], p[2] - hi[2])
+            out = max(lo[0] - p0, p0 - hi[0], lo[1] - p1, p1 - hi[1], lo[2] - p2, p2 - hi[2])
             if out > 0.0:
                 self._trip("workspace", t, out, 0.0,
                            f"the TCP target ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m is {out * 1e3:.3g} mm outside "
