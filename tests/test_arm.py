@@ -18,7 +18,7 @@ QUIET = {"tool": {"vibration_1x": 0.0, "vibration_2x": 0.0}}
 
 
 def _arm(**sections):
-    data = {"robot": {"plant": "ur5e"}, "controller": {"F_d": 10.0, "B_r": 130.0}, **QUIET}  # stable gains (the check)
+    data = {"robot": {"plant": "ur5e"}, "controller": {"F_d": 10.0, "B_r": 400.0}, **QUIET}  # stable gains (the check)
     for k, v in sections.items():
         data[k] = {**data.get(k, {}), **v}
     return scenario_from_dict(data)
@@ -113,11 +113,9 @@ def test_user_mjcf_arm_runs_end_to_end(tmp_path, keep_actuators):
 
 @pytest.mark.parametrize("name", ["paper-ur5e-curved", "paper-ur5e-complex"])
 def test_short_examples(name):
-    """The paper's experiments, shortened: contact made and held (complex with a damping that is
-    stable under the arm's servo lag; the paper's B_r = 40 is not: see REPRODUCTION.md)."""
+    """The paper's experiments, shortened: contact made and held (at the examples' damping, stable
+    under the arm's servo through UR's servoJ; the paper's B_r = 40 is not: see REPRODUCTION.md)."""
     ov = {"path.kind": "horizontal", "run.duration": 4.0}
-    if name.endswith("complex"):
-        ov["controller.B_r"] = 120.0
     sc = load_scenario(ROOT / "examples" / f"{name}.toml", ov)
     r = ft.simulate(sc)
     assert r.metrics["contact_loss_fraction"] == 0.0
@@ -137,7 +135,7 @@ def test_paper_gains_on_the_freeform_part_lose_contact():
 
 
 ARM_HONOURED = {
-    "workpiece.kind": {"workpiece.kind": "complex", "controller.B_r": 120.0},
+    "workpiece.kind": {"workpiece.kind": "complex", "controller.B_r": 400.0},
     "workpiece.radius": {"workpiece.radius": 0.2},
     "workpiece.length": {"workpiece.length": 0.25},
     "workpiece.yaw": {"workpiece.yaw": 0.3},
@@ -182,7 +180,7 @@ def test_every_arm_key_is_honoured(key, arm_baseline):
         a = ft.simulate(sc, trace=True)
         ov.pop("sensor.bias")
     if key == "workpiece.kind":
-        sc = sc.with_overrides({"controller.B_r": 120.0})
+        sc = sc.with_overrides({"controller.B_r": 400.0})  # stable on both parts
         a = ft.simulate(sc, trace=True)
     b = ft.simulate(sc.with_overrides(ov), trace=True)
     fa = np.concatenate([a.trace.F_true, a.trace.X_t, a.trace.F_ctrl, a.trace.tcp_pos.ravel()])
@@ -208,7 +206,7 @@ def test_height_map_part(tmp_path):
     h = 0.004 * np.outer(np.cos(np.pi * y / 0.15), np.cos(np.pi * x / 0.2))
     np.save(tmp_path / "part.npy", h)
     (tmp_path / "s.toml").write_text(
-        '[robot]\nplant = "ur5e"\n[controller]\nF_d = 10.0\nB_r = 120.0\n'
+        '[robot]\nplant = "ur5e"\n[controller]\nF_d = 10.0\nB_r = 400.0\n'
         '[workpiece]\nkind = "complex"\nheight_map = "part.npy"\n[path]\nkind = "horizontal"\n'
         '[run]\nduration = 3.0\n')
     sc = load_scenario(tmp_path / "s.toml")
@@ -291,6 +289,18 @@ def test_every_law_runs_on_the_arm(law):
     from forcetrack.experiments import bench as B
 
     bs = next(b for b in B.CATALOG if b.name == "paper-curved")
-    r = ft.simulate(B.arm_scenario(bs, law, B.load_tuned("ur5e").get(law, {}), 2.0))
+    from forcetrack.errors import SafetyStop
+
+    try:
+        r = ft.simulate(B.arm_scenario(bs, law, B.load_tuned("ur5e").get(law, {}), 2.0))
+    except SafetyStop as exc:  # a law the supervisor stops (dahi through UR's servoJ, BENCHMARKS-ur5e.md)
+        part = exc.partial
+        assert law == "dahi", str(exc)  # the only one today: a new one is news
+        assert part.metrics["first_contact_time"] is not None
+        # an impact the supervisor cannot outrun: the force rises ~20 N a period, and UR's servoJ
+        # takes ~50 ms to act on a retreat (docs/safety.md, "cannot catch"; measured 37.7 N at 25 N)
+        assert part.metrics["force_true_max"] < 1.6 * part.safety["limits"]["force_max"]
+        assert part.safety["t"] < 1.0 and part.safety["action"] == "retreat"
+        return
     assert r.metrics["first_contact_time"] is not None
     assert np.isfinite(r.metrics["force_error_rms"]) and r.metrics["real_time_factor"] > 0

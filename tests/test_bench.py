@@ -40,7 +40,7 @@ def test_arm_tuning_set_is_not_the_arm_benchmark_and_is_reproducible():
     assert not {t.name for t in B.ARM_TUNING_SET} & {b.name for b in B.CATALOG}
     a = B.tune(["oracle"], duration=1.5, plant="ur5e")
     assert a == B.tune(["oracle"], duration=1.5, plant="ur5e")
-    assert a["oracle"]["B_r"] in B.B_R_GRID and np.isfinite(a["oracle"]["cost"])
+    assert a["oracle"]["B_r"] in B.ARM_B_R_GRID and np.isfinite(a["oracle"]["cost"])
 
 
 def test_quick_bench_cli_json_and_report(tmp_path, capsys):

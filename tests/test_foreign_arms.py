@@ -23,8 +23,10 @@ def arms(tmp_path_factory):
 
 
 def _scenario(arms, name, **ov):
+    # (an MJCF arm's own actuators: the joint PD, servo_model "auto"; B_r 130 N s/m, stable on the
+    # UR5e's own PD servos, where the built-in scenario's 400 is for UR's servoJ)
     base = {"robot.plant": "mjcf", "robot.model": str(arms[name]), "robot.flange_site": SITES[name],
-            "path.kind": "horizontal", "run.duration": 5.0, **ov}
+            "path.kind": "horizontal", "run.duration": 5.0, "controller.B_r": 130.0, **ov}
     if name in POSITIONS:
         base["workpiece.position"] = POSITIONS[name]
     return ft.load_builtin_scenario("paper-ur5e-curved", base)
@@ -66,7 +68,8 @@ def test_the_weak_arm_of_the_report_is_refused_before_moving(arms, capsys):
     kind, msg = _outcome(_scenario(arms, "weak-actuators", **{"controller.B_r": 250.0}))
     assert kind == "refused" and "robot.start_gap = 0.005 m: the arm sags 16.8 mm" in msg
     args = ["run", "--set", "robot.plant=mjcf", "--set", f"robot.model={arms['weak-actuators']}",
-            "--set", "path.kind=horizontal", "--set", "run.duration=2.0", "--out", str(arms["weak-actuators"].parent)]
+            "--set", "path.kind=horizontal", "--set", "run.duration=2.0", "--set", "controller.B_r=130",
+            "--out", str(arms["weak-actuators"].parent)]
     assert main(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("forcetrack: stability check: controller.B_r = 130 N s/m")
@@ -144,9 +147,10 @@ def test_a_tare_in_contact_is_refused():
 
 def test_a_part_higher_than_told_is_refused_before_moving():
     """A part 4.5 mm above the told surface, under a 4 mm start gap: the check's step test in free
-    air touches it, and the check refuses (exit 2) rather than tare in contact."""
+    air touches it (its force reading moves by 7.6 N, free air's noise 0.4 N), and the check refuses
+    (exit 2) rather than tare in contact."""
     sc = ft.load_builtin_scenario("paper-ur5e-curved", {"path.kind": "horizontal", "run.duration": 3.0,
                                                         "workpiece.reference_offset": -0.0045,
                                                         "robot.start_gap": 0.004})
     kind, msg = _outcome(sc)
-    assert kind == "refused" and "not a lag after a delay" in msg
+    assert kind == "refused" and "the tool touched something" in msg and "no tare in contact" in msg

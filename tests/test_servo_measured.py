@@ -12,7 +12,7 @@ UR = {"robot.servo_model": "ur", "robot.lookahead_time": 0.03, "robot.servo_gain
 
 
 def test_the_ur_servo_model_is_in_the_arms_command_path():
-    pd = servo_step_response(ft.load_scenario("paper-ur5e-curved"), duration=0.6)
+    pd = servo_step_response(ft.load_scenario("paper-ur5e-curved", {"robot.servo_model": "pd"}), duration=0.6)
     ur = servo_step_response(ft.load_scenario("paper-ur5e-curved", UR), duration=0.6)
     slow = servo_step_response(ft.load_scenario("paper-ur5e-curved", {**UR, "robot.lookahead_time": 0.1}),
                                duration=0.6)
@@ -21,11 +21,14 @@ def test_the_ur_servo_model_is_in_the_arms_command_path():
 
 
 def test_measured_servo_enters_the_analysis():
-    rep = arm_stability_report(ft.load_scenario("paper-ur5e-complex", {"controller.B_r": 40.0}))
+    rep = arm_stability_report(ft.load_scenario("paper-ur5e-complex", {"controller.B_r": 40.0,
+                                                                       "robot.servo_model": "pd"}))
     m = rep["servo_measured"]
     assert 2 <= m["delay_steps"] <= 6 and 0.005 < m["servo_lag"] < 0.03 and m["fit_rms"] < 0.05
     assert rep["stable"] is False and rep["B_r_min"] > 40.0  # the paper's B_r = 40 on the freeform part
     assert "measured by a 1 mm step" in rep["note"]
+    ur = arm_stability_report(ft.load_scenario("paper-ur5e-complex", {"controller.B_r": 40.0}))  # the default: servoJ
+    assert ur["servo_measured"]["delay_steps"] > m["delay_steps"] and ur["B_r_min"] > 2 * rep["B_r_min"]
 
 
 @pytest.mark.parametrize("B_r, stable", [(40.0, False), (400.0, True)])
@@ -39,7 +42,7 @@ def test_ur_servo_verdict_agrees_with_the_arm_simulation(B_r, stable):
 
         with pytest.raises(ScenarioError, match="below the smallest stable"):
             ft.simulate(sc)
-        sc = sc.with_overrides(PAPER_GAINS_SAFETY)
+        sc = sc.with_overrides({**PAPER_GAINS_SAFETY, **UR})  # (Sect. 5's limits; this servo, not its PD)
     m = ft.simulate(sc).metrics
     if stable:
         assert m["contact_loss_fraction"] == 0.0 and m["force_error_max"] < 2.0

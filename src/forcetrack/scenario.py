@@ -128,9 +128,10 @@ class RobotConfig(_Section):
     delay_steps: int = _f(0, "periods", "whole control periods of transport delay of the command", ge=0, le=1000)
     start_gap: float = _f(0.005, "m", "distance of the tool above the real surface at t = 0", ge=0.0, le=1.0)
     ik_damping: float = _f(0.01, "-", "arm: damping lambda of the damped-least-squares IK", gt=0.0, le=10.0)
-    servo_model: Literal["pd", "ur"] = _f(
-        "pd", "-", "arm: 'pd', the joint position servos follow the IK's targets; 'ur', UR's servoJ with "
-        "lookahead_time and servo_gain in between (docs/ur-servo.md)")
+    servo_model: Literal["auto", "pd", "ur"] = _f(
+        "auto", "-", "arm: 'ur', UR's servoJ with lookahead_time and servo_gain between the IK and the joint "
+        "position servos (docs/ur-servo.md); 'pd', the joint servos follow the IK's targets; 'auto': 'ur' "
+        "on the built-in UR5e, 'pd' on an MJCF arm")
     ur_command: Literal["servoL", "servoJ"] = _f(
         "servoL", "-", "a UR (--robot ur://HOST): stream TCP poses with servoL or joint positions with servoJ")
     lookahead_time: float = _f(0.1, "s", "UR servoL/servoJ: look-ahead that smooths the trajectory "

@@ -32,7 +32,9 @@ class ServoStep:
     (fraction), ``gain`` (final / step); the first-order-plus-delay fit X_a(k+1) = X_a(k) +
     alpha (X_cmd(k - d) - X_a(k)), alpha = 1 - exp(-Ts / tau): ``delay_steps`` d, ``tau`` (s),
     ``fit_rms`` (fraction of the step); ``sag`` (m): the static drop of the tool below the command
-    under gravity before the step; ``step`` (m), ``Ts`` (s)."""
+    under gravity before the step; ``step`` (m), ``Ts`` (s); ``touched`` (N): the largest change of
+    the force reading after the step from its mean before it (in free air only noise: a larger one
+    is the tool touching something, a part higher than told)."""
 
     t: np.ndarray = field(repr=False)
     y: np.ndarray = field(repr=False)
@@ -46,6 +48,7 @@ class ServoStep:
     tau: float
     fit_rms: float
     sag: float
+    touched: float = 0.0
 
     def model(self) -> np.ndarray:
         return _first_order_delay(self.y.size, self.delay_steps, self.tau, self.Ts)
@@ -79,17 +82,22 @@ def servo_step_response(sc: Any = None, step: float = 1e-3, hold: float = 0.3,
     plant = ArmPlant(sc)
     n0, n1 = int(round(hold / Ts)), int(round(duration / Ts))
     X = np.empty(n0 + n1)
+    F = np.empty(n0 + n1)
     lift = 0.0  # an arm that sags more than half the gap is held higher by its sag, as the run's settle does
     for _ in range(SAG_TRIES):
         plant.reset()
         for k in range(n0):
-            X[k] = plant.step(-gap - lift, 0.0).X_a
+            ob = plant.step(-gap - lift, 0.0)
+            X[k], F[k] = ob.X_a, ob.F
         if X[n0 - 1] <= -0.5 * gap:
             break
         lift += X[n0 - 1] + gap
     for k in range(n0, n0 + n1):
-        X[k] = plant.step(-gap - lift + step, 0.0).X_a
+        ob = plant.step(-gap - lift + step, 0.0)
+        X[k], F[k] = ob.X_a, ob.F
     base = X[n0 - 1]
+    F_before = F[n0 // 2:n0]  # (the second half of the hold: the arm settled)
+    touched = float(np.max(np.abs(F[n0:] - np.mean(F_before)))) if np.all(np.isfinite(F)) else math.inf
     y = np.concatenate([[0.0], (X[n0:] - base) / step])  # y[j]: j periods after the step
     t = np.arange(y.size) * Ts
     final = float(np.mean(y[-max(y.size // 10, 1):]))
@@ -106,9 +114,14 @@ def servo_step_response(sc: Any = None, step: float = 1e-3, hold: float = 0.3,
             if e < best[0]:
                 best = (e, d, float(tau))
     return ServoStep(t, y, step, Ts, cross(0.632), cross(0.9) - cross(0.1), float(y.max() / final - 1.0),
-                     final, best[1], best[2], math.sqrt(best[0]), float(X[n0 - 1] + gap + lift))
+                     final, best[1], best[2], math.sqrt(best[0]), float(X[n0 - 1] + gap + lift), touched)
 
 
+
+
+#: the step test counts a force change above max(TOUCH_MIN, TOUCH_NOISE noise_std + resolution) (N)
+#: as the tool touching something: in free air the reading moves by its noise only
+TOUCH_MIN, TOUCH_NOISE = 0.5, 6.0
 
 
 def _default_arm() -> Any:
@@ -129,6 +142,16 @@ def arm_stability_report(sc: Any) -> dict[str, Any]:
 
     st = servo_step_response(sc, duration=0.6)
     d, tau, rms, _ = fit_first_order_delay(st.y, st.Ts, MAX_FIT_DELAY)
+    free_air = max(TOUCH_MIN, TOUCH_NOISE * sc.sensor.noise_std + sc.sensor.resolution)
+    if not st.touched <= free_air:  # (NaN too)
+        return {"stable": False, "servo_unmodelled": True, "touched": True, "spectral_radius": math.nan,
+                "B_r_min": None, "B_r_max": None, "servo_measured": {"t63": st.t63, "gain": st.gain, "delay_steps": d,
+                                                    "servo_lag": tau, "fit_rms": rms, "sag": st.sag,
+                                                    "touched": st.touched},
+                "note": (f"the 1 mm step of the check, in what should be free air {1e3 * sc.robot.start_gap:.3g} mm "
+                         f"above the told surface, changed the force reading by {st.touched:.3g} N (free air: "
+                         f"under {free_air:.3g} N): the tool touched something (a part higher than told?); "
+                         f"no tare in contact")}
     if not (GAIN_RANGE[0] <= st.gain <= GAIN_RANGE[1]) or rms > FIT_RMS_MAX or tau > 10.0:
         return {"stable": False, "servo_unmodelled": True, "spectral_radius": math.nan,
                 "B_r_min": None, "B_r_max": None,

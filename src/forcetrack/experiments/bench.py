@@ -6,7 +6,8 @@ the results to the files they are given; ``forcetrack bench`` is the command. Ea
 1-D axis), ``data/tuned-ur5e.toml`` made by ``tune(plant="ur5e")`` on ``ARM_TUNING_SET`` (the UR5e);
 neither set shares a scenario with the catalog.
 
-Fair tuning (``tune``): for each law the same procedure. The grid is B_r in ``B_R_GRID`` times, for
+Fair tuning (``tune``): for each law the same procedure. The grid is B_r in ``B_R_GRID`` (on the arm
+``ARM_B_R_GRID``: the UR5e driven through UR's servoJ needs a few hundred N s/m) times, for
 each of the law's own numeric [controller] keys (at most ``MAX_LAW_KNOBS``, in declaration order),
 its default x (0.3, 1, 3) clipped to the key's bounds (points a law refuses are left out). On the
 axis every grid point runs on every tuning scenario as one batch (``simulate_batch`` with common
@@ -45,6 +46,9 @@ from ..run import simulate, simulate_batch
 from ..scenario import Scenario, scenario_from_dict
 
 B_R_GRID = (20.0, 40.0, 80.0, 160.0)
+#: the arm's B_r grid: the default UR5e runs through UR's servoJ model, whose lag and delay (15 periods
+#: + 21 ms at lookahead 0.03 s, gain 2000) need B_r above about 210-230 N s/m (the check's limits)
+ARM_B_R_GRID = (200.0, 300.0, 400.0, 600.0)
 MAX_LAW_KNOBS = 2
 KNOB_FACTORS = (0.3, 1.0, 3.0)
 TUNED_FILE = "tuned.toml"
@@ -181,11 +185,20 @@ LAW_FIXED: dict[str, dict[str, Any]] = {"oiac": {"K_r": 0.6}}
 
 def law_knowledge(law: str, sc: Scenario) -> dict[str, Any]:
     """[controller] keys a law takes from what a user of the robot knows (not tuned): ``oiac-plus``
-    is told the servo lag + transport delay (``oiacp_lag`` = servo_lag + delay_steps Ts, s), as the
-    stability analysis or a step test of the servo reports it. No other law has such a key."""
-    if law == "oiac-plus":
+    is told the servo lag + transport delay (``oiacp_lag``, s), as the stability analysis or a step
+    test of the servo reports it: on the axis servo_lag + delay_steps Ts, its model; on an arm the
+    check's step test (``safety.check.measured_stability``: the fitted lag + delay periods Ts).
+    No other law has such a key."""
+    if law != "oiac-plus":
+        return {}
+    if sc.robot.plant == "axis":
         return {"oiacp_lag": float(sc.robot.servo_lag + sc.robot.delay_steps * sc.run.Ts)}
-    return {}
+    from ..safety.check import measured_stability
+
+    m = measured_stability(sc).get("servo_measured") or {}
+    if "servo_lag" not in m:
+        return {}
+    return {"oiacp_lag": float(m["servo_lag"] + m["delay_steps"] * sc.run.Ts)}
 
 
 def bench_scenario(bs: BenchScenario, law: str, params: Mapping[str, Any], duration: float | None = None) -> Scenario:
@@ -212,7 +225,9 @@ def arm_scenario(bs: BenchScenario, law: str, params: Mapping[str, Any], duratio
     # shows what they do, under the supervisor (a stop is a result: the row says which rule)
     ov = {"controller.law": law, **{f"controller.{k}": v for k, v in {**fixed, **params}.items()},
           **(bs.arm or {}), "run.duration": duration, "safety.allow_unstable": True}
-    return default_scenario(bs.arm_base).with_overrides(ov).model_copy(update={"name": bs.name})
+    sc = default_scenario(bs.arm_base).with_overrides(ov)
+    known = {f"controller.{k}": v for k, v in law_knowledge(law, sc).items() if k not in params}
+    return (sc.with_overrides(known) if known else sc).model_copy(update={"name": bs.name})
 
 
 def arm_run(sc: Scenario) -> tuple[Any, dict[str, Any] | None]:
@@ -227,8 +242,8 @@ def arm_run(sc: Scenario) -> tuple[Any, dict[str, Any] | None]:
 # ----------------------------------------------------------------------------------------------
 # tuning
 # ----------------------------------------------------------------------------------------------
-def _grid(law: str) -> list[dict[str, Any]]:
-    knobs: list[tuple[str, list[Any]]] = [("B_r", list(B_R_GRID))]
+def _grid(law: str, plant: str = "axis") -> list[dict[str, Any]]:
+    knobs: list[tuple[str, list[Any]]] = [("B_r", list(B_R_GRID if plant == "axis" else ARM_B_R_GRID))]
     decls = [(k, d) for k, d in law_parameters().items() if law in d["laws"]
              and isinstance(d["default"], float)][:MAX_LAW_KNOBS]
     for key, d in decls:
@@ -275,7 +290,7 @@ def tune(laws: Sequence[str] | None = None, duration: float | None = None,
     duration = duration or (6.0 if plant == "axis" else 4.0)
     out: dict[str, dict[str, Any]] = {}
     for i, law in enumerate(laws):
-        grid = [g for g in _grid(law) if all(_accepts(law, ts, g, plant) for ts in tset)]
+        grid = [g for g in _grid(law, plant) if all(_accepts(law, ts, g, plant) for ts in tset)]
         cost = np.zeros(len(grid))
         for ts in tset:
             if plant == "axis":

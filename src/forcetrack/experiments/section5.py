@@ -134,19 +134,22 @@ TRACK = PHASES.index("track")
 #: the study allows the loop and opens the force limit (10 F_d), the contact-loss time and the command
 #: bounds (their clamps would change the oscillation), so that
 #: what the paper's gains do here shows in its figures instead of a stop.
-PAPER_GAINS_SAFETY = {**STUDY_LIMITS, "safety.allow_unstable": True, "safety.force_max": 100.0}
+PAPER_GAINS_SAFETY = {**STUDY_LIMITS, "safety.allow_unstable": True, "safety.force_max": 100.0,
+                      "robot.servo_model": "pd"}
 
 
-#: the damping of the default arm scenarios (stable by the check on both parts)
-DEFAULT_B_R = 130.0
+#: the damping of the default arm scenarios (stable by the check on both parts, through UR's servoJ)
+DEFAULT_B_R = 400.0
 
 
-def check_limits(part: str) -> float:
+def check_limits(part: str, default: bool = False) -> float:
     """The smallest stable B_r (N s/m) the check before moving finds for ``part``'s arm and contact,
-    at the paper's gains otherwise (its servo measured by a step test)."""
+    its servo measured by a step test: of the Sect. 5 runs (the joint PD, the paper's gains
+    otherwise), or, ``default``, of the default scenario (UR's servoJ model)."""
     from ..safety.check import measured_stability
 
-    return float(measured_stability(section5_scenario(part, K_R_SET[0]))["B_r_min"])
+    sc = default_scenario(SCENARIO_FILES[part]) if default else section5_scenario(part, K_R_SET[0])
+    return float(measured_stability(sc)["B_r_min"])
 
 
 def section5_scenario(part: str, K_r: float, B_r: float = B_R_PAPER, *, quick: bool = False,
@@ -465,7 +468,7 @@ def reproduce_section5(out_dir: str | Path, reproduction_path: str | Path | None
     stable_B = {b: all(run_is_stable(bands[("complex", k, b)]) for k in K_R_SET) for b in B_R_STABLE_CANDIDATES}
     chosen = next((b for b in B_R_STABLE_CANDIDATES if stable_B[b]), None)
 
-    servo = servo_step_response()
+    servo = servo_step_response(section5_scenario("curved", K_R_SET[0]))  # the servo of the runs above (the PD)
     stab = stability_check(servo)
     tick("measured the servo and ran the stability cross-check")
 
@@ -694,12 +697,16 @@ def _markdown(res: Section5Result, repro_path: Path) -> str:
       "stiffnesses, which the penalty (spring-damper) contact of the freeform part shows; MuJoCo's soft contact "
       "on the cylinder is evidently more damped than its nominal solref suggests (not measured here: doubtful).")
     lim = {part: check_limits(part) for part in PARTS}
-    a(f"- The check before moving (docs/safety.md: the loop's stability with the arm's servo measured by a step "
-      f"test) refuses the paper's B_r = {B_R_PAPER:g} N s/m on both parts of this arm: the smallest stable B_r is "
-      f"{lim['curved']:.3g} N s/m on the curved part and {lim['complex']:.3g} N s/m on the freeform one (conservative "
-      f"on the curved part, which tracks at {B_R_PAPER:g} here). The runs above allow it, with the supervisor's limits "
-      f"opened (`PAPER_GAINS_SAFETY`), to show what the paper's gains do; the default scenarios "
-      f"(`forcetrack run`, `--workpiece complex`) use B_r = {DEFAULT_B_R:g} N s/m, inside both limits.")
+    lim_ur = {part: check_limits(part, default=True) for part in PARTS}
+    a(f"- The runs above drive the arm's joint servos directly (`robot.servo_model = \"pd\"`: the paper's own "
+      f"UDP servo controller, not UR's servoJ). The check before moving (docs/safety.md: the loop's stability with "
+      f"the arm's servo measured by a step test) refuses the paper's B_r = {B_R_PAPER:g} N s/m on both parts even "
+      f"so: the smallest stable B_r is {lim['curved']:.3g} N s/m on the curved part and {lim['complex']:.3g} N s/m "
+      f"on the freeform one (conservative on the curved part, which tracks at {B_R_PAPER:g} here). The runs allow "
+      f"it, with the supervisor's limits opened (`PAPER_GAINS_SAFETY`), to show what the paper's gains do. The "
+      f"default scenarios (`forcetrack run`, `--workpiece complex`) drive the arm through UR's servoJ model "
+      f"(lookahead 0.03 s, gain 2000; docs/ur-servo.md), where the limits are {lim_ur['curved']:.3g} and "
+      f"{lim_ur['complex']:.3g} N s/m, and use B_r = {DEFAULT_B_R:g} N s/m, inside both.")
     kst = [res.runs[('curved', k, B_R_PAPER)].metrics.get('stiffness_estimate') for k in K_R_SET]
     a(f"- Stiffness: the paper reports 8500 / 9000 N/m (Table 2) as identified online; here they are **inputs** "
       f"(the parts' true contact stiffness). Eq. 22 with X_d = X_e + F_d / K_e_nominal returns |K*_e| = "

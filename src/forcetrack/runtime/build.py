@@ -27,7 +27,7 @@ from ..safety.faults import FaultConfig, FaultyBackend, saturate_servos
 from ..safety.supervisor import SafetyLimits
 from .loop import ControlSpec
 
-__all__ = ["make_part", "make_task", "mujoco_config", "control_spec", "safety_limits", "check_before_moving",
+__all__ = ["make_part", "make_task", "mujoco_config", "servo_model", "control_spec", "safety_limits", "check_before_moving",
            "fault_config", "with_faults"]
 
 
@@ -75,7 +75,14 @@ def mujoco_config(sc: Any, task: PolishingTask, part: Part | None = None) -> Muj
         B_e=e.B_e, exponent=e.exponent, friction=e.friction,
         sensor=Sensor(z.noise_std, z.bias, z.resolution, z.vibration_amplitude, z.vibration_frequency, z.accuracy),
         seed=sc.run.seed, delay_steps=r.delay_steps, ik_damping=r.ik_damping, start=task.start_target(),
-        servo=_ur_servo(sc) if r.servo_model == "ur" else None)
+        servo=_ur_servo(sc) if servo_model(sc) == "ur" else None)
+
+
+def servo_model(sc: Any) -> str:
+    """The arm's command path: ``robot.servo_model``, with 'auto' as UR's servoJ ('ur') on the
+    built-in UR5e and the joint PD ('pd') on an MJCF arm (whose controller is not known)."""
+    m = sc.robot.servo_model
+    return m if m != "auto" else ("ur" if sc.robot.plant == "ur5e" else "pd")
 
 
 def _ur_servo(sc: Any) -> Any:
@@ -165,6 +172,8 @@ def check_before_moving(sc: Any, task: PolishingTask, backend: Any) -> dict[str,
                                 f"along the tool at the start pose, {cap[0]:.4g} N ({cap[1]})")
     if isinstance(backend, MujocoArm):  # a simulated arm here: its servo can be measured on a copy
         why, rep = loop_verdict(sc)
+        if rep.get("touched"):  # not a question of stability: safety.allow_unstable does not run it
+            raise ScenarioError(f"scenario error: robot.start_gap = {sc.robot.start_gap:g} m: {rep['note']}")
         out["stable"] = bool(rep.get("stable"))
         out["B_r_min"], out["B_r_max"] = rep.get("B_r_min"), rep.get("B_r_max")
         out["servo_measured"] = rep.get("servo_measured")

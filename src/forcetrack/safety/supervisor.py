@@ -264,6 +264,11 @@ class Supervisor:
         if X1 != X1:  # the first command
             self._X1 = self._X2 = X
             return X
+        return self._bounded(X, X1)
+
+    def _bounded(self, X: float, X1: float) -> float:
+        """A finite command X after the last one X1: its speed and acceleration clamped, and near
+        the force limit not further into the part; the history kept, a clamp counted."""
         X2 = self._X2
         out = X
         d, dmax = X - X1, self._dmax
@@ -293,20 +298,7 @@ class Supervisor:
         X1 = self._X1
         if not -_INF < X < _INF or X1 != X1:  # X not finite, or the first command
             return self.command(t, X)
-        X2 = self._X2
-        out = X
-        d, dmax = X - X1, self._dmax
-        if d > dmax or d < -dmax:
-            out = X1 + math.copysign(dmax, d)
-        dd, ddmax = (out - X1) - (X1 - X2), self._ddmax
-        if dd > ddmax or dd < -ddmax:
-            out = X1 + (X1 - X2) + math.copysign(ddmax, dd)
-        if self._near_limit and out > X1:
-            out = X1
-        if out != X:
-            self.counts["clamps"] += 1
-        self._X2, self._X1 = X1, out
-        return out
+        return self._bounded(X, X1)
 
     @property
     def rate(self) -> float:
