@@ -33,7 +33,7 @@ from .io.results import TRACE_COLUMNS, TRACE_UNITS, RunResult, Trace
 from .log import open_log
 from .backends.axis import AxisBackend
 from .plants import AxisPlant, Profile, Sensor, read_samples
-from .plants.contact import static_penetration
+from .plants.contact import told_penetration
 from .runtime.loop import ControlSpec, run_task
 from .scenario import Scenario
 from .task.axis import AxisTask
@@ -208,9 +208,9 @@ def axis_task(base: Scenario, ov: Mapping[str, np.ndarray], plant: AxisPlant) ->
     for a law told the truth) and Fig. 2's reference along the feed."""
     c, e = _values(base, ov, "controller"), _values(base, ov, "environment")
     feed = _values(base, ov, "surface")["feed"]
-    if getattr(get_law(c["law"]), "USES_TRUTH", False):  # told the real surface, and its stiffness
-        return AxisTask(plant.surface, feed, static_penetration(e["contact"], c["F_d"], e["K_e"], e["exponent"]))
-    return AxisTask(told_profile(base, ov), feed, c["F_d"] / c["K_e_nominal"])
+    truth = bool(getattr(get_law(c["law"]), "USES_TRUTH", False))  # told the real surface, and its stiffness
+    return AxisTask(plant.surface if truth else told_profile(base, ov), feed,
+                    told_penetration(truth, e["contact"], c["F_d"], e["K_e"], e["exponent"], c["K_e_nominal"]))
 
 
 class _TraceSink:

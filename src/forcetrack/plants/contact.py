@@ -47,3 +47,9 @@ def static_penetration(model: str, F: Any, K_e: Any, n: Any = 1.0) -> Any:
     """Penetration (m) at which the contact holds the static force F (N): F / K_e, or (F / K_e)^(1/n)
     for hunt-crossley."""
     return (F / K_e) ** (1.0 / n) if model == "hunt-crossley" else F / K_e
+
+
+def told_penetration(truth: bool, model: str, F_d: Any, K_e: Any, n: Any, K_e_nominal: Any) -> Any:
+    """X_d - X_e (m) of the reference a law is given: the true contact's static penetration at F_d
+    for a law told the truth (``truth``: the oracle), else F_d / K_e_nominal (what a user knows)."""
+    return static_penetration(model, F_d, K_e, n) if truth else F_d / K_e_nominal

@@ -18,7 +18,7 @@ from ..errors import ScenarioError
 from ..laws import Reference, get_law, law_params
 from ..paths import plan
 from ..plants.arm_model import ToolSpec
-from ..plants.contact import static_penetration
+from ..plants.contact import told_penetration
 from ..plants.parts import Part, load_height_map
 from ..plants.sensor import Sensor
 from ..task.polishing import PolishingTask, TaskTimes
@@ -212,7 +212,7 @@ def control_spec(sc: Any) -> ControlSpec:
     p = law_params(law, c, Ts)
     F_d, K_nom = c["F_d"], c["K_e_nominal"]
     e = sc.environment
-    pen = static_penetration(e.contact, F_d, e.K_e, e.exponent) if _uses_truth(sc) else F_d / K_nom
+    pen = told_penetration(_uses_truth(sc), e.contact, F_d, e.K_e, e.exponent, K_nom)
     filt = signal.force_filters(c["filter_cutoff"], c["notch_q"], sc.tool.rpm / 60.0, Ts)
     return ControlSpec(law, p, Reference(0.0, pen, 0.0, 0.0), filt, F_d, sc.run.duration,
                        sc.run.steady_state_from, sc.run.settling_band, tare=sc.sensor.zero_before_contact)
