@@ -438,6 +438,14 @@ def test_server_watchdog_holds_and_waits_for_a_new_client():
         assert first_hold - t_last <= (N + 1) * TS + srv.stats()["tick_late_max"] + 0.01
         assert all(tg is None for t, tg in after if t >= first_hold)  # and held from then on
         assert srv.stats()["client"] is None
+        # the released client comes back mid-run: not taken again (that would restart the robot
+        # under it); its packets are dropped as "closed", and its own watchdog stops it
+        starts = arm.starts
+        with pytest.raises(CommunicationLost):
+            for _ in range(3):  # (the states sent before the trip may still wait in its socket)
+                cl.exchange(target(0.5))
+        assert srv.stats()["packets_dropped"]["closed"] >= 1 and arm.starts == starts
+        assert srv.stats()["client"] is None
         # still serving: a new client takes over
         cl2 = UdpBackend(srv.url, watchdog_periods=CALM)
         cl2.start()

@@ -80,10 +80,11 @@ _MAX_U64 = (1 << 64) - 1
 MALFORMED = ("short", "magic", "version", "kind", "length", "crc", "nan", "range")
 #: Why a receiver drops a well-formed packet (besides :data:`MALFORMED`): "peer" (a host not in
 #: the allow-list), "unexpected" (a kind this end does not take), "session" (client: a state from
-#: another server session), "busy" (server: another client while one is served), "duplicate"
+#: another server session), "busy" (server: another client while one is served), "closed"
+#: (server: a packet of a session it closed, by its watchdog or a BYE: never taken again), "duplicate"
 #: (the seq of the last accepted packet), "out_of_order" (an older seq), "jump" (a seq more than
 #: MAX_SEQ_JUMP ahead), "stale" (older than the receiver's max_age).
-LINK_DROPS = ("peer", "unexpected", "session", "busy", "duplicate", "out_of_order", "jump", "stale")
+LINK_DROPS = ("peer", "unexpected", "session", "busy", "closed", "duplicate", "out_of_order", "jump", "stale")
 
 
 class PacketError(BackendError):

@@ -84,7 +84,7 @@ class UdpServer:
         self.url = f"udp://{h}:{p}"
         #: This server's session id (u32, random): a client takes states of one session only.
         self.session = _new_session()
-        self._link = _Link(("peer", "unexpected", "busy", "duplicate", "out_of_order", "jump", "stale"),
+        self._link = _Link(("peer", "unexpected", "busy", "closed", "duplicate", "out_of_order", "jump", "stale"),
                            max_age if max_age is not None else watchdog_periods * Ts)
         self._client: tuple[str, int] | None = None
         self._closed_sessions: dict[int, int] = {}
@@ -232,8 +232,14 @@ class UdpServer:
             if p.kind == BYE:
                 link.drop("unexpected")
                 return
+            if p.session in self._closed_sessions:
+                # a session this server closed (its watchdog, a BYE) does not come back: its client
+                # is mid-run, and taking it again would restart the robot under it; the client's
+                # own watchdog stops it, and a new session starts afresh
+                link.drop("closed")
+                return
             link.new_session(p.session)
-            link.last_seq = self._closed_sessions.get(p.session, 0)  # no replays of a closed one
+            link.last_seq = 0
         elif p.session != link.session:
             link.drop("busy")
             return
@@ -242,7 +248,6 @@ class UdpServer:
                 link.session = None
             return
         if opened:
-            self._closed_sessions.pop(p.session, None)
             self._counts["clients"] += 1
             if self.restart_per_client:
                 self._state = self.backend.start()
