@@ -297,10 +297,9 @@ def test_every_law_runs_on_the_arm(law):
         part = exc.partial
         assert law == "dahi", str(exc)  # the only one today: a new one is news
         assert part.metrics["first_contact_time"] is not None
-        # an impact the supervisor cannot outrun: the force rises ~20 N a period, and UR's servoJ
-        # takes ~50 ms to act on a retreat (docs/safety.md, "cannot catch"; measured 37.7 N at 25 N)
-        assert part.metrics["force_true_max"] < 1.6 * part.safety["limits"]["force_max"]
-        assert part.safety["t"] < 1.0 and part.safety["action"] == "retreat"
+        # (it bounced off and rushed back: the reapproach clamp holds the impact, docs/safety.md)
+        assert part.metrics["force_true_max"] < 1.2 * part.safety["limits"]["force_max"]
+        assert part.safety["action"] == "retreat"
         return
     assert r.metrics["first_contact_time"] is not None
     assert np.isfinite(r.metrics["force_error_rms"]) and r.metrics["real_time_factor"] > 0

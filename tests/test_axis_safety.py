@@ -106,8 +106,12 @@ def test_force_max_retreats_stops_with_exit_3_and_stays_under_1_2_force_max(tmp_
     stops = [line for line in err if "safety stop" in line]
     assert len(stops) == 1 and stops[0] == err[-1] and "force_max" in err[-1]
     assert "above safety.force_max = 65 N at t = 0.0360 s (retreat)" in err[-1]
-    doc = json.loads(js.read_text())
+    def no_constants(c):
+        raise ValueError(f"not JSON: {c}")
+
+    doc = json.loads(js.read_text(), parse_constant=no_constants)  # strict JSON (no Infinity, NaN)
     assert doc["safety"]["stopped"] is True and doc["safety"]["rule"] == "force_max"
+    assert doc["safety"]["limits"]["reapproach_speed"] is None  # (an arm's rule: not on the axis)
 
 
 def test_the_sensor_range_retreats_before_the_force_goes_past_it():

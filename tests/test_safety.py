@@ -143,12 +143,24 @@ def test_the_first_trip_is_the_one_kept_and_every_rule_is_documented():
         assert f"`{r.name}`" in text and r.action in text, r.name
 
 
+def test_out_of_contact_the_command_comes_back_no_faster_than_the_reapproach_speed():
+    s = Supervisor(_lim(reapproach_speed=0.02, speed_max=1.0, accel_max=1e4))
+    s.force(0.0, 10.0, True)
+    s.command(0.0, 0.001)
+    s.force(Ts, 0.0, True)  # contact lost (below 0.05 F_d)
+    assert s.command(Ts, 0.002) == pytest.approx(0.001 + 0.02 * Ts)  # into the part: clamped
+    assert s.counts["clamps"] == 1 and s.rate == pytest.approx(0.02)
+    assert s.command(2 * Ts, 0.0) == 0.0  # away from the part: free
+    s.force(3 * Ts, 10.0, True)  # in contact again: the usual bounds only
+    assert s.command(3 * Ts, 0.0001) == 0.0001
+
+
 # --- the scenario's keys reach the supervisor and the faults -------------------------------------
 
 SAFETY_KEYS = {"force_max": 30.0, "force_factor": 3.0, "clamp_fraction": 0.5, "speed_max": 0.1, "accel_max": 5.0,
                "tcp_speed_max": 0.3, "workspace_margin": 0.2, "contact_lost_max": 1.0, "contact_level": 0.1,
                "stale_periods": 20, "frozen_periods": 10, "spike_max": 5.0, "spike_periods": 5, "overruns_max": 9,
-               "retreat_speed": 0.01, "retreat_distance": 0.02}
+               "retreat_speed": 0.01, "retreat_distance": 0.02, "reapproach_speed": 0.05}
 
 
 @pytest.mark.parametrize("key", sorted(SAFETY_KEYS))

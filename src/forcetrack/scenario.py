@@ -230,6 +230,9 @@ class SafetyConfig(_Section):
     spike_periods: int = _f(3, "periods", "that many rejected readings in a row: retreat and stop", ge=1, le=1000)
     overruns_max: int = _f(5, "periods", "real-time runs: that many late periods in a row: a stop", ge=1, le=5000)
     retreat_speed: float = _f(0.02, "m/s", "the speed of a safety retreat along the normal", gt=0.0, le=0.5)
+    reapproach_speed: float = _f(0.0, "m/s", "arm: out of contact (the force below contact_level F_d) the command "
+                                 "moves into the part no faster than this (clamp); 0 = path.approach_speed",
+                                 ge=0.0, le=5.0)
     retreat_distance: float = _f(0.01, "m", "how far a safety retreat lifts the tool", gt=0.0, le=0.5)
     allow_unstable: bool = _f(False, "-", "run a loop the stability check calls unstable (the supervisor "
                               "must then catch it); false: refused before moving (exit 2)")

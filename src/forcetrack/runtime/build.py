@@ -139,7 +139,8 @@ def safety_limits(sc: Any, task: PolishingTask | None = None, capability: float 
         accel_max=s["accel_max"], tcp_speed_max=s["tcp_speed_max"], box=box, contact_lost_max=s["contact_lost_max"],
         contact_level=s["contact_level"], stale_periods=s["stale_periods"], frozen_periods=s["frozen_periods"],
         spike_max=s["spike_max"], spike_periods=s["spike_periods"], overruns_max=s["overruns_max"],
-        sensor_range=rng, retreat_speed=s["retreat_speed"], retreat_distance=s["retreat_distance"])
+        sensor_range=rng, retreat_speed=s["retreat_speed"], retreat_distance=s["retreat_distance"],
+        reapproach_speed=(s["reapproach_speed"] or sc.path.approach_speed) if sc.robot.plant != "axis" else math.inf)
 
 
 def _tool_axis(task: PolishingTask) -> tuple[float, float, float]:

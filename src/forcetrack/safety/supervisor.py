@@ -58,6 +58,8 @@ RULES: tuple[Rule, ...] = (
     Rule("command_finite", "-", "the law's command is not finite", "m", "stop"),
     Rule("speed_max", "safety.speed_max", "the command's speed along the normal", "m/s", "clamp"),
     Rule("accel_max", "safety.accel_max", "the command's acceleration along the normal", "m/s^2", "clamp"),
+    Rule("reapproach", "safety.reapproach_speed", "out of contact, the command's speed into the part", "m/s",
+         "clamp"),
     Rule("tcp_speed_max", "safety.tcp_speed_max", "the TCP target's speed", "m/s", "stop"),
     Rule("workspace", "safety.workspace_margin", "the TCP target outside the workspace box (distance)", "m", "stop"),
     Rule("overruns", "safety.overruns_max", "real-time periods late in a row", "periods", "stop"),
@@ -72,6 +74,7 @@ _BY_NAME = {r.name: r for r in RULES}
 #: command stay. The paper's 1-D model closes its start gap at up to 1.2 m/s and 100 m/s^2
 #: (measured on ``paper-curved-case2``, every law), which the default limits clamp.
 STUDY_LIMITS: dict[str, Any] = {"safety.allow_unstable": True, "safety.force_factor": 20.0, "safety.contact_lost_max": 60.0,
+                                "safety.reapproach_speed": 5.0,
                                 "safety.speed_max": 5.0, "safety.accel_max": 1e4, "safety.tcp_speed_max": 5.0}
 
 
@@ -99,11 +102,15 @@ class SafetyLimits:
     overruns_max: int = 5
     sensor_range: float = 0.0
     retreat_speed: float = 0.02
+    reapproach_speed: float = math.inf
     retreat_distance: float = 0.01
 
     def describe(self) -> dict[str, Any]:
         """The limits as plain data (for the JSON and the docs)."""
         out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("Ts", "box")}
+        for k, v in out.items():  # JSON has no infinity: a limit that is not applied is null
+            if isinstance(v, float) and not math.isfinite(v):
+                out[k] = None
         out["spike_max"] = self.spike()
         out["box"] = None if self.box is None else [list(self.box[0]), list(self.box[1])]
         return out
@@ -154,6 +161,8 @@ class Supervisor:
         self.counts = {"clamps": 0, "spikes_rejected": 0}
         Ts = lim.Ts
         self._dmax = lim.speed_max * Ts  # m per period
+        self._dre = lim.reapproach_speed * Ts  # m per period into the part, out of contact
+        self._free = False  # the last force was below contact_level F_d (out of contact)
         self._ddmax = lim.accel_max * Ts * Ts  # m per period, per period
         self._tcp_step = lim.tcp_speed_max * Ts
         self._clamp_F = lim.clamp_fraction * lim.force_max
@@ -238,6 +247,7 @@ class Supervisor:
                        f"the measured force {_fmt(F)} N is above safety.force_max = {lim.force_max:.4g} N "
                        f"at t = {t:.4f} s")
         self._near_limit = F > self._clamp_F
+        self._free = F < self._contact_F
         if on_path:
             if F < self._contact_F:
                 if self._lost_since != self._lost_since:
@@ -279,6 +289,8 @@ class Supervisor:
             out = X1 + (X1 - X2) + math.copysign(ddmax, dd)
         if self._near_limit and out > X1:
             out = X1
+        elif self._free and out - X1 > self._dre:  # out of contact: into the part no faster than reapproach_speed
+            out = X1 + self._dre
         if out != X:
             self.counts["clamps"] += 1
         self._X2, self._X1 = X1, out
@@ -293,6 +305,7 @@ class Supervisor:
             self.force(t, F, on_path)
         else:
             self._near_limit = F > self._clamp_F
+            self._free = F < self._contact_F
             self._lost_since = math.nan
         # command(): a finite command after the first, here; else command() itself
         X1 = self._X1
