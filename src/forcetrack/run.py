@@ -10,8 +10,12 @@ control period k (t_k = k Ts):
 2. the force the law is given: the reading, low-passed if ``controller.filter_cutoff`` > 0;
 3. the reference from the surface the controller is told: X_e, X_d = X_e + F_d / K_e_nominal,
    Xdot_d, Xddot_d (``laws.base.Reference``);
-4. the law's step -> position command X_t, checked (a non-finite command stops the batch: a
-   safety stop, exit 3 from the CLI), sent to the plant, which reaches t_{k+1}.
+4. the law's step -> position command X_t, through the axis supervisor (``safety.batch``: each
+   member on its own; a single run that trips is a safety stop, exit 3 from the CLI), sent to the
+   plant, which reaches t_{k+1}.
+
+A single run is checked before it moves (``safety.check.axis_loop_verdict``: an unstable loop is
+refused, exit 2, unless ``safety.allow_unstable``); a batch is not (a sweep maps both sides).
 
 Metrics accumulate every period; the full trace is kept only when asked.
 """

@@ -12,8 +12,11 @@ Per control period, in this order:
    told-surface frame at the path time, and the reference (constant along the normal on an arm;
    Fig. 2's, along the feed, on the axis: ``task.reference``);
 4. **law**: in the dwell and track phases, the law's step along the normal;
-5. **check**: the command is refused if it is not finite (the supervisor of the next issue adds
-   its rules here); a refusal holds the robot and ends the run with :class:`SafetyStop`;
+5. **check**: the supervisor (``safety.supervisor.Supervisor`` for one robot, on its reading
+   before the law and its command and target after; ``safety.batch.BatchSupervisor`` for the axis,
+   each member on its own) clamps, rejects, retreats or stops; a clamp sets the law's position and
+   speed to the command sent (anti-windup); a stop holds the robot and ends the run with
+   :class:`SafetyStop`, and without a supervisor a non-finite command does;
 6. **command**: the target (``task.target``: a TCP pose on an arm, the position on the axis) to the
    backend, which returns the next state;
 7. **sinks**: the row to the log (written as the run goes) and the trace.
