@@ -201,7 +201,7 @@ class BatchSupervisor:
         near = F > self._clamp_F
         if near.any():
             out = np.where(near & (out > X1), X1, out)
-        tripped = self.all_tripped or self._any_tripped
+        tripped = self._any_tripped
         changed = self.clamped = out != Xr  # (a NaN command: "changed", and tripped above)
         if changed.any():
             if tripped:
