@@ -71,3 +71,32 @@ def study_safety():
     from forcetrack.safety import STUDY_LIMITS
 
     return {k.split(".", 1)[1]: v for k, v in STUDY_LIMITS.items()}
+
+
+def planar_xml(actuators: str = "", degree: bool = False) -> str:
+    """A 3-joint arm in the x-z plane (hinges about y), site "ee" with z pointing down at q = 0."""
+    r = "-57.29578 57.29578" if degree else "-1 1"  # the same +-1 rad, in the file's units
+    r2 = "-114.59156 114.59156" if degree else "-2 2"
+    angle = "degree" if degree else "radian"
+    return f"""<mujoco model="planar3">
+  <compiler angle="{angle}"/>
+  <option timestep="0.001" integrator="implicitfast"/>
+  <worldbody>
+    <body name="l1" pos="0 0 0.5">
+      <joint name="j1" axis="0 1 0" range="{r}" armature="0.01"/>
+      <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1"/>
+      <body name="l2" pos="0.3 0 0">
+        <joint name="j2" axis="0 1 0" range="{r2}" armature="0.01"/>
+        <geom type="capsule" fromto="0 0 0 0.25 0 0" size="0.025" mass="0.7"/>
+        <body name="l3" pos="0.25 0 0">
+          <joint name="j3" axis="0 1 0" range="{r2}" armature="0.01"/>
+          <geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.02" mass="0.3"/>
+          <site name="ee" pos="0.1 0 0" zaxis="0 0 -1"/>
+          <site name="other" pos="0.05 0 0"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  {actuators}
+</mujoco>
+"""

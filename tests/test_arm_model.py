@@ -18,39 +18,12 @@ from forcetrack.plants.ur5e import HOME_Q, UR5E_DH, ur5e_fk_dh, ur5e_spec
 
 G = 9.81
 
+from conftest import planar_xml
+
 
 @pytest.fixture(scope="module")
 def ur5e():
     return build_arm()
-
-
-def _planar_xml(actuators: str = "", degree: bool = False) -> str:
-    """A 3-joint arm in the x-z plane (hinges about y), site "ee" with z pointing down at q = 0."""
-    r = "-57.29578 57.29578" if degree else "-1 1"  # the same +-1 rad, in the file's units
-    r2 = "-114.59156 114.59156" if degree else "-2 2"
-    angle = "degree" if degree else "radian"
-    return f"""<mujoco model="planar3">
-  <compiler angle="{angle}"/>
-  <option timestep="0.001" integrator="implicitfast"/>
-  <worldbody>
-    <body name="l1" pos="0 0 0.5">
-      <joint name="j1" axis="0 1 0" range="{r}" armature="0.01"/>
-      <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1"/>
-      <body name="l2" pos="0.3 0 0">
-        <joint name="j2" axis="0 1 0" range="{r2}" armature="0.01"/>
-        <geom type="capsule" fromto="0 0 0 0.25 0 0" size="0.025" mass="0.7"/>
-        <body name="l3" pos="0.25 0 0">
-          <joint name="j3" axis="0 1 0" range="{r2}" armature="0.01"/>
-          <geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.02" mass="0.3"/>
-          <site name="ee" pos="0.1 0 0" zaxis="0 0 -1"/>
-          <site name="other" pos="0.05 0 0"/>
-        </body>
-      </body>
-    </body>
-  </worldbody>
-  {actuators}
-</mujoco>
-"""
 
 
 def _write(tmp_path, xml: str, name: str = "arm.xml"):
@@ -271,7 +244,7 @@ def test_solve_ik_reaches_random_targets_near_home(ur5e):
 
 
 def test_ik_clips_at_the_joint_limits(tmp_path):
-    arm = build_arm("mjcf", _write(tmp_path, _planar_xml()), flange_site="ee")
+    arm = build_arm("mjcf", _write(tmp_path, planar_xml()), flange_site="ee")
     lo, hi = arm.jnt_range.T
     assert np.allclose(hi, [1.0, 2.0, 2.0])
     # both elbow solutions of this pose need j1 > 1 rad
@@ -297,7 +270,7 @@ def test_ik_step_is_fast(ur5e):
 
 @pytest.mark.parametrize("degree", [False, True])
 def test_mjcf_arm_without_actuators_gets_servos(tmp_path, degree):
-    arm = build_arm("mjcf", _write(tmp_path, _planar_xml(degree=degree)), flange_site="ee")
+    arm = build_arm("mjcf", _write(tmp_path, planar_xml(degree=degree)), flange_site="ee")
     m = arm.model
     assert arm.joint_names == ("j1", "j2", "j3")
     assert [m.actuator(a).name for a in arm.actuator_ids] == ["j1_servo", "j2_servo", "j3_servo"]
@@ -330,7 +303,7 @@ def test_mjcf_arm_position_actuators_are_used_as_they_are(tmp_path):
     <position name="a2" joint="j2" kp="300" kv="10"/>
     <motor name="m3" joint="j3"/>
   </actuator>"""
-    arm = build_arm("mjcf", _write(tmp_path, _planar_xml(acts)), flange_site="ee", kp=200.0, kv=5.0)
+    arm = build_arm("mjcf", _write(tmp_path, planar_xml(acts)), flange_site="ee", kp=200.0, kv=5.0)
     m = arm.model
     assert m.nu == 4  # a1, a2, the motor, and a servo added on j3 (a motor is not a position servo)
     assert [m.actuator(a).name for a in arm.actuator_ids] == ["a1", "a2", "j3_servo"]
@@ -339,7 +312,7 @@ def test_mjcf_arm_position_actuators_are_used_as_they_are(tmp_path):
 
 
 def test_pad_collides_with_a_part_on_an_mjcf_arm(tmp_path):
-    path = _write(tmp_path, _planar_xml())
+    path = _write(tmp_path, planar_xml())
     tcp_z = build_arm("mjcf", path, flange_site="ee").fk(np.zeros(3))[0][2]
 
     def part(bits):
@@ -357,7 +330,7 @@ def test_pad_collides_with_a_part_on_an_mjcf_arm(tmp_path):
 
 
 def test_missing_flange_site_is_a_clear_error(tmp_path):
-    path = _write(tmp_path, _planar_xml())
+    path = _write(tmp_path, planar_xml())
     with pytest.raises(ForcetrackError, match=r"'flange'.*not found.*sites are: ee, other"):
         build_arm("mjcf", path)
     with pytest.raises(ForcetrackError, match="'tool0' not found"):

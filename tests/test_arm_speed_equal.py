@@ -19,25 +19,8 @@ from forcetrack.plants.ur5e import HOME_Q
 from forcetrack.runtime.build import make_task, mujoco_config
 from forcetrack.scenario import load_builtin_scenario
 
-PLANAR = """<mujoco model="planar3">
-  <option timestep="0.001" integrator="implicitfast"/>
-  <worldbody>
-    <body name="l1" pos="0 0 0.5">
-      <joint name="j1" axis="0 1 0" range="-1 1" armature="0.01"/>
-      <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1"/>
-      <body name="l2" pos="0.3 0 0">
-        <joint name="j2" axis="0 1 0" range="-2 2" armature="0.01"/>
-        <geom type="capsule" fromto="0 0 0 0.25 0 0" size="0.025" mass="0.7"/>
-        <body name="l3" pos="0.25 0 0">
-          <joint name="j3" axis="0 1 0" range="-2 2" armature="0.01"/>
-          <geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.02" mass="0.3"/>
-          <site name="ee" pos="0.1 0 0" zaxis="0 0 -1"/>
-        </body>
-      </body>
-    </body>
-  </worldbody>
-</mujoco>
-"""
+from conftest import planar_xml
+
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
@@ -83,7 +66,7 @@ def test_ik_stepper_is_ik_step_on_the_ur5e(damping, max_dq):
 
 def test_ik_stepper_is_ik_step_where_it_clips(tmp_path):
     path = tmp_path / "planar.xml"
-    path.write_text(PLANAR)
+    path.write_text(planar_xml())
     arm = build_arm("mjcf", path, flange_site="ee")
     data = mujoco.MjData(arm.model)  # a scratch MjData of its own
     step = ik_stepper(arm, data, 0.01, 0.5)

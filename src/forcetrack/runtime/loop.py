@@ -283,7 +283,7 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
                                            Xdot_t=np.where(c, bsup.rate, state.Xdot_t))
                 if bsup.new.any():
                     acc.freeze(bsup.new, law.stiffness_estimate(state))
-                if bsup.all_tripped and bsup.done:  # every member stopped and still: the run is over
+                if bsup.done:  # every member stopped and still: the run is over
                     break
             p_n = frame(tau)
             target = target_of(p_n[0], p_n[1], X_cmd if shaped else float(X_cmd))
