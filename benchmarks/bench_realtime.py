@@ -11,19 +11,29 @@ got (SCHED_FIFO, the CPU it was pinned to, idle CPUs polling). Targets: jitter p
 overruns <= 0.1 %. A run stopped by the supervisor (a stall of several periods) is shown with its
 metrics up to the stop, and said.
 
-    python benchmarks/bench_realtime.py [--seconds 60] [--only wall|udp]
+With --live each run is made twice: without, then with the live view (issue 11: ``forcetrack run
+--live``) served to a client in another process subscribed to every channel
+(tests/live_client.py), and what the client received.
+
+    python benchmarks/bench_realtime.py [--seconds 60] [--only wall|udp] [--live]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
+from pathlib import Path
 
 import forcetrack as ft
 from forcetrack.arm_run import simulate_arm
 from forcetrack.backends.udp import UdpBackend
 from forcetrack.errors import SafetyStop
+from forcetrack.io.results import ARM_COLUMNS, ARM_UNITS
+from forcetrack.view.live import LiveView
+
+CLIENT = Path(__file__).resolve().parent.parent / "tests" / "live_client.py"
 
 
 def scenario(seconds: float):
@@ -57,14 +67,31 @@ def run(name: str, sc, **kw) -> None:
     print(f"{'':<34} real time: {res.realtime}")
 
 
+def run_live(name: str, sc, seconds: float, **kw) -> None:
+    """``run`` with the live view served to a subscribed client in another process."""
+    live = LiveView(ARM_COLUMNS, ARM_UNITS, port=0).start()
+    client = subprocess.Popen([sys.executable, str(CLIENT), live.url, str(seconds + 60)], stdout=subprocess.PIPE,
+                              text=True)
+    try:
+        run(name + ", live view", sc, live=live, **kw)
+    finally:
+        live.close()
+        counts = json.loads(client.communicate(timeout=60)[0] or "{}")
+    print(f"{'':<34} live: {live.published} rows published; the client received "
+          + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--only", choices=("wall", "udp"), default=None)
+    ap.add_argument("--live", action="store_true", help="each run also with the live view and a client")
     a = ap.parse_args()
     sc = scenario(a.seconds)
     if a.only != "udp":
         run("in-process, wall clock", sc, clock="wall")
+        if a.live:
+            run_live("in-process, wall clock", sc, a.seconds, clock="wall")
     if a.only == "wall":
         return
     srv = subprocess.Popen([sys.executable, "-m", "forcetrack", "serve", "paper-ur5e-curved", "--set",
@@ -74,6 +101,9 @@ def main() -> None:
         url = srv.stdout.readline().split()[-1]
         run("over UDP, forcetrack serve", sc,
             backend=UdpBackend(url, Ts=sc.run.Ts, watchdog_periods=sc.robot.watchdog_periods))
+        if a.live:
+            run_live("over UDP, forcetrack serve", sc, a.seconds,
+                     backend=UdpBackend(url, Ts=sc.run.Ts, watchdog_periods=sc.robot.watchdog_periods))
     finally:
         srv.terminate()
         _, err = srv.communicate(timeout=30)

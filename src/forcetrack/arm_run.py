@@ -25,6 +25,7 @@ import numpy as np
 from .backends.mujoco_arm import MujocoArm
 from .errors import SafetyStop, ScenarioError
 from .io.results import ARM_COLUMNS, ARM_UNITS, RunResult, Trace
+from .log import META_RESULT
 from .backends.base import BackendError
 from .runtime.build import (check_before_moving, control_spec, make_task, mujoco_config, safety_limits,
                             with_faults)
@@ -32,7 +33,7 @@ from .runtime.clocks import SimClock, StreamClock, WallClock
 from .runtime.loop import run_task
 from .task.polishing import PHASES
 
-__all__ = ["simulate_arm", "make_backend", "ARM_COLUMNS", "ARM_UNITS", "PHASES"]
+__all__ = ["simulate_arm", "make_backend", "arm_scene", "ARM_COLUMNS", "ARM_UNITS", "PHASES"]
 
 
 def make_backend(sc: Any, task: Any = None) -> MujocoArm:
@@ -43,13 +44,16 @@ def make_backend(sc: Any, task: Any = None) -> MujocoArm:
 
 def simulate_arm(sc: Any, *, trace: bool = False, log: str | Path | None = None,
                  progress: Callable[[float], None] | None = None, backend: Any = None,
-                 render: str | Path | None = None, view: bool = False, clock: str = "sim") -> RunResult:
+                 render: str | Path | None = None, view: bool = False, clock: str = "sim",
+                 live: Any = None) -> RunResult:
     """Run one arm scenario; returns a ``RunResult`` whose metrics add ``real_time_factor``
     (simulated / wall time; the wall time itself, s, is ``RunResult.wall_time``) and, on the wall
     clock or a remote backend, ``period_jitter_p99`` (s), ``overruns`` (and ``packets_lost``,
     ``latency_p99`` in s on remote backends). ``backend``: the robot (default: the MuJoCo arm
     in-process); ``clock``: "sim" (as fast as possible) or "wall" (real time). ``render``: a PNG of
-    the scene half way along the path; ``view``: MuJoCo's viewer, where a display exists. A safety
+    the scene half way along the path; ``view``: MuJoCo's viewer, where a display exists; ``live``:
+    a started :class:`~forcetrack.view.live.LiveView` that serves the run while it goes (given the
+    3D view here if it has none). A safety
     stop raises :class:`SafetyStop` whose ``partial`` is the RunResult up to the stop (its log
     complete)."""
     task = make_task(sc)
@@ -62,6 +66,7 @@ def simulate_arm(sc: Any, *, trace: bool = False, log: str | Path | None = None,
                                 f"the path's start is out of the arm's reach ({exc})") from None
     check = check_before_moving(sc, task, backend)  # refuses in one line (exit 2) before anything moves
     ctl = replace(ctl, safety=safety_limits(sc, task, check.get("press_capability")))
+    robot = backend  # before the wrappers: the 3D view takes an in-process arm's own model
     backend = with_faults(sc, backend)  # [faults], for tests of the supervisor (off by default)
     if getattr(backend, "paced", False):
         clk: Any = StreamClock(backend.Ts)
@@ -75,14 +80,28 @@ def simulate_arm(sc: Any, *, trace: bool = False, log: str | Path | None = None,
     if log is not None:
         from .log import open_log
 
-        writer = open_log(log, ARM_COLUMNS, units=ARM_UNITS, metadata={"scenario": sc.to_dict()})
+        meta: dict[str, Any] = {"scenario": sc.to_dict()}
+        options: dict[str, Any] = {}
+        if Path(log).suffix.lower() == ".mcap":  # the 3D view (Foxglove's well-known messages)
+            scene, why = arm_scene(sc, task, robot)
+            if scene is not None:
+                options["extra"] = scene
+            else:
+                meta["view"] = why
+        writer = open_log(log, ARM_COLUMNS, units=ARM_UNITS, metadata=meta, **options)
+    sinks = [s for s in (writer, live) if s is not None]
+    if live is not None and live.scene is None:
+        live.set_scene(arm_scene(sc, task, robot)[0])
     try:
         try:
-            out = run_task(backend, task, ctl, clock=clk, sinks=(writer,) if writer else (), keep_rows=trace,
+            out = run_task(backend, task, ctl, clock=clk, sinks=sinks, keep_rows=trace,
                            progress=progress, on_period=hooks if hooks.active else None)
             stop = None
         except SafetyStop as exc:
             out, stop = exc.partial, exc
+        if writer is not None and hasattr(writer, "add_metadata"):  # what the report shows
+            writer.add_metadata(META_RESULT, {"metrics": out.metrics, "safety": {**out.safety, "check": check},
+                                              "wall_time": out.wall_time})
     finally:
         if writer is not None:
             writer.close()
@@ -94,6 +113,19 @@ def simulate_arm(sc: Any, *, trace: bool = False, log: str | Path | None = None,
         res.safety.setdefault("t", out.t_end)
         raise SafetyStop(str(stop), partial=res)
     return res
+
+
+def arm_scene(sc: Any, task: Any, backend: Any = None) -> tuple[Any, str | None]:
+    """(the run's :class:`~forcetrack.view.scene.ArmScene`, None), or (None, why not): from the
+    in-process arm's own model, else from the arm and part the scenario names (a robot's run)."""
+    from .view.scene import ArmScene
+
+    try:
+        if isinstance(backend, MujocoArm):
+            return ArmScene.for_backend(backend, task), None
+        return ArmScene.for_scenario(sc, task), None
+    except (BackendError, ScenarioError, OSError, ValueError) as exc:
+        return None, f"no 3D view: {exc}"
 
 
 def _trace(rows: list[dict[str, Any]] | None) -> Trace | None:

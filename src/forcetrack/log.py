@@ -40,7 +40,7 @@ import numpy as np
 
 from .errors import ForcetrackError
 
-__all__ = ["CsvLog", "McapLog", "read_csv_log", "read_mcap_log", "read_log", "read_log_metadata",
+__all__ = ["CsvLog", "McapLog", "state_schema", "read_csv_log", "read_mcap_log", "read_log", "read_log_metadata",
            "mcap_to_csv", "open_log", "TRACE_UNITS"]
 
 #: Units of the 1-D trace columns (``run.TRACE_COLUMNS``): a column's unit unless one is passed.
@@ -103,6 +103,9 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 META_LOG = "forcetrack"
 #: Metadata records: the run's metadata (e.g. the scenario; values JSON-encoded) and the units.
 META_RUN, META_UNITS = "run", "units"
+#: Metadata record written when a run ends (``McapLog.add_metadata``): its metrics and safety
+#: verdict (values JSON-encoded). A killed run's file has none.
+META_RESULT = "result"
 LOG_FORMAT = "forcetrack-log/1"
 SCHEMA_NAME = "forcetrack.State"
 
@@ -163,6 +166,9 @@ class McapLog:
 
     Each row is one JSON message on ``topic`` (log time = ``t`` in ns, publish time = the wall clock
     at ``append``), numbers at repr precision (exact round trip; NaN as null, +-inf as +-1e999).
+    ``extra``: an object whose ``messages(row)`` gives (topic, message) pairs of Foxglove's
+    well-known messages (``foxglove.messages``, protobuf) to write beside the row, on the writer
+    thread, e.g. :class:`forcetrack.view.scene.ArmScene` (the 3D view).
     A chunk (zstd) is written and flushed to the OS every ``flush_every`` rows or when the oldest
     row waiting is ``flush_seconds`` old. With ``background`` (default) a writer thread encodes and
     writes, fed by a queue of at most ``max_queue`` rows: ``append`` copies the row (a shallow
@@ -175,7 +181,7 @@ class McapLog:
     def __init__(self, path: str | Path, columns: Sequence[str], *, topic: str = "/forcetrack/state",
                  units: Mapping[str, str] | None = None, metadata: Mapping[str, Any] | None = None,
                  flush_every: int = 250, flush_seconds: float = 1.0, background: bool = True,
-                 max_queue: int = 10_000) -> None:
+                 max_queue: int = 10_000, extra: Any = None) -> None:
         from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
         self.path = Path(path)
@@ -211,6 +217,8 @@ class McapLog:
         self._writer.add_metadata(META_UNITS, dict(self.units))
         self._fh.flush()
 
+        self.extra = extra
+        self._extra_channels: dict[str, int] = {}
         self._keys = [json.dumps(c) for c in self.columns]
         self._thread: threading.Thread | None = None
         self._q: deque[Any] = deque()
@@ -248,6 +256,18 @@ class McapLog:
                 time.sleep(_POLL / 5)
             if not self._thread.is_alive():
                 raise ForcetrackError(f"log error: the writer thread of {self.path} has stopped")
+
+    def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:
+        """Write a metadata record ``name`` (values JSON-encoded, as the run's) after the rows
+        appended so far, e.g. :data:`META_RESULT` when the run ends. :func:`read_log_metadata`
+        decodes it."""
+        if self._closed:
+            raise ForcetrackError(f"log error: {self.path} is closed")
+        item = ("meta", str(name), _str_map(values))
+        if self._thread is None:
+            self._handle(item)
+        else:
+            self._q.append(item)
 
     def flush(self) -> None:
         """Write every row appended so far (as a complete chunk) and hand it to the OS; blocks
@@ -338,7 +358,13 @@ class McapLog:
 
     def _handle(self, item: Any) -> None:
         try:
-            if isinstance(item, tuple):
+            if isinstance(item, tuple) and item[0] == "meta":
+                if self._error is None:
+                    if self._pending:
+                        self._flush_chunk()
+                    self._writer.add_metadata(item[1], item[2])
+                    self._fh.flush()
+            elif isinstance(item, tuple):
                 if self._error is None:  # after an error, rows are dropped: append raises
                     self._write_row(*item)
             elif isinstance(item, threading.Event):
@@ -381,11 +407,25 @@ class McapLog:
         self._writer.add_message(self._channel, log_time, text.encode(), publish,
                                  sequence=self._rows & 0xFFFFFFFF)
         self._rows += 1
+        if self.extra is not None:
+            for topic, msg in self.extra.messages(row):
+                self._write_extra(topic, msg, log_time, publish)
         if not self._pending:
             self._pending_since = time.monotonic()
         self._pending += 1
         if self._pending >= self.flush_every or time.monotonic() - self._pending_since >= self.flush_seconds:
             self._flush_chunk()
+
+    def _write_extra(self, topic: str, msg: Any, log_time: int, publish: int) -> None:
+        """One message of the ``extra`` channels (a ``foxglove.messages`` object: protobuf, its
+        schema registered on first use)."""
+        cid = self._extra_channels.get(topic)
+        if cid is None:
+            schema = type(msg).get_schema()
+            sid = self._writer.register_schema(schema.name, schema.encoding, bytes(schema.data))
+            cid = self._writer.register_channel(topic, "protobuf", sid)
+            self._extra_channels[topic] = cid
+        self._writer.add_message(cid, log_time, msg.encode(), publish)
 
     def _encode_exact(self, vals: list[Any]) -> str:
         parts = []
@@ -399,22 +439,32 @@ class McapLog:
         self._pending = 0
 
     def _register(self, kinds: Sequence[int]) -> None:
-        props: dict[str, Any] = {}
-        for c, n in zip(self.columns, kinds):
-            unit = self.units[c]
-            note = "null stands for NaN"
-            if n == 0:
-                props[c] = {"type": "number", "unit": unit,
-                            "description": f"{unit}; {note}" if unit else note}
-            else:
-                props[c] = {"type": "array", "items": {"type": "number"}, "minItems": n,
-                            "maxItems": n, "unit": unit,
-                            "description": f"{n} values, {unit}; {note}" if unit else f"{n} values; {note}"}
-        schema = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": SCHEMA_NAME,
-                  "type": "object", "properties": props, "required": list(self.columns)}
+        schema = state_schema(self.columns, kinds, self.units)
         sid = self._writer.register_schema(SCHEMA_NAME, "jsonschema",
                                            json.dumps(schema, separators=(",", ":")).encode())
         self._channel = self._writer.register_channel(self.topic, "json", sid)
+
+
+def state_schema(columns: Sequence[str], kinds: Sequence[int] | None, units: Mapping[str, str]) -> dict[str, Any]:
+    """The JSON Schema of the state messages (title ``forcetrack.State``): per column a number, or
+    (``kinds[i]`` = n > 0) an array of n numbers, with its unit; ``kinds`` None: a number or an
+    array, as the row has it (the live view's)."""
+    props: dict[str, Any] = {}
+    for i, c in enumerate(columns):
+        unit = str(units.get(c, TRACE_UNITS.get(c, "")))
+        note = "null stands for NaN"
+        n = None if kinds is None else kinds[i]
+        if n == 0:
+            props[c] = {"type": "number", "unit": unit, "description": f"{unit}; {note}" if unit else note}
+        elif n is None:
+            props[c] = {"type": ["number", "array", "null"], "items": {"type": ["number", "null"]}, "unit": unit,
+                        "description": f"{unit}; {note}" if unit else note}
+        else:
+            props[c] = {"type": "array", "items": {"type": "number"}, "minItems": n,
+                        "maxItems": n, "unit": unit,
+                        "description": f"{n} values, {unit}; {note}" if unit else f"{n} values; {note}"}
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": SCHEMA_NAME,
+            "type": "object", "properties": props, "required": list(columns)}
 
 
 def _item(v: Any) -> Any:
@@ -523,20 +573,28 @@ def read_mcap_log(path: str | Path) -> dict[str, np.ndarray]:
 
 def read_log_metadata(path: str | Path) -> dict[str, dict[str, Any]]:
     """The metadata records of an :class:`McapLog` file: ``"forcetrack"`` (format, topic, columns,
-    created), ``"run"`` (values JSON-decoded), ``"units"``. A CSV log has none: {}."""
+    created), ``"run"`` (values JSON-decoded), ``"units"``, and where the run ended (not killed)
+    ``"result"`` (``metrics``, ``safety``; values JSON-decoded). A CSV log has none: {}."""
     p = Path(path)
     if p.is_file():
         with p.open("rb") as fh:
             if fh.read(8) != MCAP_MAGIC:
                 return {}
     meta = _scan_mcap(p)[0]
-    run = {}
-    for k, v in meta.get(META_RUN, {}).items():
+    out = {**meta, META_RUN: _decoded(meta.get(META_RUN, {})), META_UNITS: dict(meta.get(META_UNITS, {}))}
+    if META_RESULT in meta:
+        out[META_RESULT] = _decoded(meta[META_RESULT])
+    return out
+
+
+def _decoded(record: Mapping[str, str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in record.items():
         try:
-            run[k] = json.loads(v)
+            out[k] = json.loads(v)
         except ValueError:
-            run[k] = v
-    return {**meta, META_RUN: run, META_UNITS: dict(meta.get(META_UNITS, {}))}
+            out[k] = v
+    return out
 
 
 def mcap_to_csv(mcap_path: str | Path, csv_path: str | Path) -> Path:

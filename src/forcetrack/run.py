@@ -34,7 +34,7 @@ from .analysis.metrics import METRIC_KEYS, to_json_value
 from .errors import SafetyStop, ScenarioError
 from .laws import get_law, law_params
 from .io.results import TRACE_COLUMNS, TRACE_UNITS, RunResult, Trace
-from .log import open_log
+from .log import META_RESULT, open_log
 from .backends.axis import AxisBackend
 from .plants import AxisPlant, Profile, Sensor, read_samples
 from .plants.contact import told_penetration
@@ -262,6 +262,10 @@ def _execute(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...
     except SafetyStop as exc:
         out = exc.partial
         stop = {"stopped": True, "reason": out.stopped, "t": out.t_end}
+    else:
+        if log is not None and hasattr(log, "add_metadata"):  # what the report shows (one member)
+            log.add_metadata(META_RESULT, {"metrics": {k: to_json_value(np.ravel(v)[0]) for k, v in out.raw.items()},
+                                           "safety": out.safety})
     finally:
         if log is not None:
             log.close()
