@@ -301,3 +301,25 @@ def test_live_rate_must_be_positive() -> None:
 
     with pytest.raises(ForcetrackError, match="live rate = 0"):
         LiveView(ARM_COLUMNS, rate=0.0)
+
+
+def test_a_robot_run_draws_the_same_arm_from_its_joints(default_run: Path, tmp_path: Path) -> None:
+    """A backend with no MuJoCo model of its own (here the replay of the default run, as a robot):
+    the 3D view is built from the arm and part the scenario names, and its transforms are those of
+    the in-process run at the same times (the same joints)."""
+    import forcetrack as ft
+    from forcetrack.arm_run import simulate_arm
+    from forcetrack.backends.replay import ReplayBackend
+
+    sc = ft.load_scenario("paper-ur5e-curved", {"run.duration": 2.0})
+    log = tmp_path / "replayed.mcap"
+    simulate_arm(sc, backend=ReplayBackend(str(default_run)), log=log)
+    got = {}
+    for path in (default_run, log):
+        channels, schemas, msgs = _mcap(path)
+        sch = {ch.topic: schemas[ch.schema_id] for ch in channels.values()}[TOPIC_TF]
+        got[path] = {lt: frame_pose(decode(sch.name, sch.data, p), "tcp")[0] for t, lt, p in msgs if t == TOPIC_TF}
+    common = sorted(set(got[default_run]) & set(got[log]))
+    assert len(common) > 50
+    for lt in common[::10]:
+        assert np.array_equal(got[default_run][lt], got[log][lt])
