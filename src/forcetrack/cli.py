@@ -112,8 +112,12 @@ def cli() -> None:
                    "ur://HOST (a UR through ur_rtde), replay://LOG.mcap (a logged run).")
 @click.option("--realtime", is_flag=True, help="Run the in-process arm on the wall clock, each period held "
               "to run.Ts (default: as fast as possible).")
+@click.option("--live", "live_port", type=click.IntRange(0, 65535), is_flag=False, flag_value=8765, default=None,
+              metavar="[PORT]", help="Serve the run live to Foxglove on ws://127.0.0.1:PORT (default 8765; 0: any "
+              "free port) while it goes (docs/live.md).")
 def run(scenario: str | None, workpiece: str | None, sets: Sequence[str], json_path: str | None,
-        out_dir: str, view: bool, render_path: str | None, robot_url: str | None, realtime: bool) -> None:
+        out_dir: str, view: bool, render_path: str | None, robot_url: str | None, realtime: bool,
+        live_port: int | None) -> None:
     """The main job: the paper's polishing experiment on the UR5e in MuJoCo (embedded default:
     the curved aluminium part; --workpiece complex: the nickel freeform), or SCENARIO (a TOML file
     or a built-in name). Prints the metrics, writes the position and force figure and the run log
@@ -136,8 +140,8 @@ def run(scenario: str | None, workpiece: str | None, sets: Sequence[str], json_p
         raise ForcetrackError(f"--render {render_path!r}: must be a .png file")
     out = Path(out_dir)
     if sc.robot.plant == "axis":
-        if view or render_path:
-            raise ForcetrackError("--view and --render need an arm plant (robot.plant = 'ur5e' or 'mjcf')")
+        if view or render_path or live_port is not None:
+            raise ForcetrackError("--view, --render and --live need an arm plant (robot.plant = 'ur5e' or 'mjcf')")
         _simulate_and_report(sc, out / f"{sc.name}.png", out / f"{sc.name}.mcap", json_path, "run")
         return
     if render_path and not view:
@@ -160,14 +164,24 @@ def run(scenario: str | None, workpiece: str | None, sets: Sequence[str], json_p
         if log.resolve() == Path(replay).resolve():
             raise ForcetrackError(f"--robot {robot_url!r}: the run's log {log} would overwrite the replayed "
                                   "file; give another --out")
+    live = None
+    if live_port is not None:
+        from .io.results import ARM_COLUMNS, ARM_UNITS
+        from .view.live import LiveView
+
+        live = LiveView(ARM_COLUMNS, ARM_UNITS, port=live_port).start()
+        click.echo(f"live: {live.url} (Foxglove: Open connection -> Foxglove WebSocket)", err=True)
     try:
         with _progress(sc.name) as progress:
             res = simulate_arm(sc, trace=True, log=log, progress=progress, render=render_path, view=view,
-                               backend=backend, clock="wall" if realtime else "sim")
+                               backend=backend, clock="wall" if realtime else "sim", live=live)
     except SafetyStop as exc:  # the robot is held; report what was measured, then exit 3
         if exc.partial is not None:
             _report_arm(sc, exc.partial, out, log, json_path)
         raise
+    finally:
+        if live is not None:
+            live.close()
     _report_arm(sc, res, out, log, json_path)
     if render_path:
         click.echo(f"wrote {render_path}", err=True)
@@ -327,7 +341,8 @@ def _short(v: Any) -> str:
                    "--reproduction REPRODUCTION.md) [default: OUT/REPRODUCTION.md].")
 def reproduce(study: str, out_dir: str | None, reproduction_path: str | None) -> None:
     """Reproduce a study of the paper: figures, a metrics table, and its block of a REPRODUCTION.md
-    (in the output folder unless --reproduction names the file)."""
+    (in the output folder unless --reproduction names the file), and OUT/STUDY.html (the block
+    and the study's figures, interactive)."""
     import importlib
 
     module = "bench" if study == "section6" else study
@@ -336,7 +351,12 @@ def reproduce(study: str, out_dir: str | None, reproduction_path: str | None) ->
     with _progress(study) as progress:
         result = fn(out, reproduction_path=reproduction_path, progress=progress)
     click.echo(str(result))
-    click.echo(f"wrote {reproduction_path or out / 'REPRODUCTION.md'}", err=True)
+    md = Path(reproduction_path) if reproduction_path else out / "REPRODUCTION.md"
+    click.echo(f"wrote {md}", err=True)
+    from .experiments.study_pages import write_study_page
+
+    # the page goes to the output folder, even when --reproduction names a file elsewhere
+    click.echo(f"wrote {write_study_page(study, result, md, out / f'{study}.html')}", err=True)
 
 
 @cli.command()
@@ -354,7 +374,8 @@ def reproduce(study: str, out_dir: str | None, reproduction_path: str | None) ->
               help="Read the tuned values from this file (as --tune writes it) [default: the packaged ones].")
 def bench(plant: str, quick: bool, json_path: str | None, out_dir: str, md_path: str | None, tune: bool,
           tuned_path: str | None) -> None:
-    """Every law on the benchmark catalog, in the same runs: metrics, Table 2, a BENCHMARKS.md."""
+    """Every law on the benchmark catalog, in the same runs: metrics, Table 2, a BENCHMARKS.md and
+    OUT/BENCHMARKS.html (its tables and interactive figures)."""
     from .experiments import bench as B
 
     if tune and tuned_path:
@@ -373,6 +394,10 @@ def bench(plant: str, quick: bool, json_path: str | None, out_dir: str, md_path:
            + (f" --tuned {tuned_path}" if tuned_path and not tune else "") + (" --tune" if tune else "")
            + (f" --markdown {md_path}" if md_path else ""))
     click.echo(f"wrote {B.write_benchmarks_md(res, md, cmd)}", err=True)
+    from .experiments.study_pages import write_bench_page
+
+    # the page goes to the output folder, even when --markdown names a file elsewhere
+    click.echo(f"wrote {write_bench_page(res, md, out / md.with_suffix('.html').name)}", err=True)
     for line in B.claims(res):
         click.echo(line)
     click.echo(str(res))
@@ -393,6 +418,18 @@ def plot(log: str, out_png: str | None) -> None:
 
 
 @cli.command()
+@click.argument("log", type=click.Path(dir_okay=False))
+@click.option("-o", "--out", "out_html", type=click.Path(dir_okay=False), default=None,
+              help="The HTML page to write [default: LOG with .html].")
+def report(log: str, out_html: str | None) -> None:
+    """One self-contained HTML page of a run's log (MCAP or CSV): interactive force, error and
+    position plots with the phases and any safety stop, the metrics, the scenario (docs/report.md)."""
+    from .report import write_report
+
+    click.echo(f"wrote {write_report(log, out_html)}", err=True)
+
+
+@cli.command()
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the table as JSON.")
 def uncertainty(json_path: str | None) -> None:
     """The uncertainty analysis of Eqs. 39-41: Table 1 rebuilt from the paper's sensor specifications."""
@@ -401,6 +438,25 @@ def uncertainty(json_path: str | None) -> None:
     rows = table1()
     click.echo(format_table1_markdown(rows))
     _write_json(json_path, "uncertainty", {"rows": rows})
+
+
+@cli.command()
+@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False), default=None,
+              help="Write it to this file [default: print it].")
+def layout(out_path: str | None) -> None:
+    """The Foxglove layout for run logs and the live view (force, position, phase, 3D): import it
+    in Foxglove (Layouts -> Import from file)."""
+    from .view.layout import layout_json
+
+    text = layout_json()
+    if out_path is None:
+        click.echo(text, nl=False)
+        return
+    if not out_path.lower().endswith(".json"):
+        raise ForcetrackError(f"layout -o {out_path!r}: a Foxglove layout file ends in .json")
+    Path(out_path).parent.mkdir(parents=True, exist_ok=True)
+    Path(out_path).write_text(text, encoding="utf-8")
+    click.echo(f"wrote {out_path}", err=True)
 
 
 @cli.command()

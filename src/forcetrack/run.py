@@ -257,12 +257,12 @@ def _execute(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...
            if log_path is not None else None)
     stop = None
     try:
-        out = run_task(with_faults(base, AxisBackend(plant)), task, ctl,
-                       sinks=[s for s in (trace, log) if s is not None], progress=progress)
-    except SafetyStop as exc:
-        out = exc.partial
-        stop = {"stopped": True, "reason": out.stopped, "t": out.t_end}
-    else:
+        try:
+            out = run_task(with_faults(base, AxisBackend(plant)), task, ctl,
+                           sinks=[s for s in (trace, log) if s is not None], progress=progress)
+        except SafetyStop as exc:
+            out = exc.partial
+            stop = {"stopped": True, "reason": out.stopped, "t": out.t_end}
         if log is not None and hasattr(log, "add_metadata"):  # what the report shows (one member)
             log.add_metadata(META_RESULT, {"metrics": {k: to_json_value(np.ravel(v)[0]) for k, v in out.raw.items()},
                                            "safety": out.safety})
