@@ -323,3 +323,33 @@ def test_a_robot_run_draws_the_same_arm_from_its_joints(default_run: Path, tmp_p
     assert len(common) > 50
     for lt in common[::10]:
         assert np.array_equal(got[default_run][lt], got[log][lt])
+
+
+def test_real_time_runs_serve_live_by_default(capsys: pytest.CaptureFixture[str]) -> None:
+    """--realtime, udp:// and ur:// runs serve on 8765 unless --no-live; when 8765 is taken, they say
+    so in one line and run without it; sim-clock runs serve only when asked."""
+    from forcetrack.cli import _start_live
+    from forcetrack.errors import ForcetrackError
+    from forcetrack.view.live import DEFAULT_PORT
+
+    assert _start_live(None, False, False) is None
+    assert _start_live(None, True, True) is None
+    with pytest.raises(ForcetrackError, match="--live and --no-live"):
+        _start_live(0, True, True)
+    capsys.readouterr()
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", DEFAULT_PORT))
+            s.listen()
+        except OSError:
+            pass  # taken already: the same case
+        assert _start_live(None, False, True) is None
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("live: not served (") and "goes on without it" in err[0]
+    live = _start_live(None, False, True)
+    if live is not None:  # 8765 free again (another program may hold it)
+        try:
+            assert live.port == DEFAULT_PORT
+            assert capsys.readouterr().err.startswith(f"live: ws://127.0.0.1:{DEFAULT_PORT} ")
+        finally:
+            live.close()

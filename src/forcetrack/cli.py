@@ -114,10 +114,12 @@ def cli() -> None:
               "to run.Ts (default: as fast as possible).")
 @click.option("--live", "live_port", type=click.IntRange(0, 65535), is_flag=False, flag_value=8765, default=None,
               metavar="[PORT]", help="Serve the run live to Foxglove on ws://127.0.0.1:PORT (default 8765; 0: any "
-              "free port) while it goes (docs/live.md).")
+              "free port) while it goes; real-time runs (--realtime, udp://, ur://) do on 8765 unless --no-live "
+              "(docs/live.md).")
+@click.option("--no-live", "no_live", is_flag=True, help="Do not serve a real-time run live.")
 def run(scenario: str | None, workpiece: str | None, sets: Sequence[str], json_path: str | None,
         out_dir: str, view: bool, render_path: str | None, robot_url: str | None, realtime: bool,
-        live_port: int | None) -> None:
+        live_port: int | None, no_live: bool) -> None:
     """The main job: the paper's polishing experiment on the UR5e in MuJoCo (embedded default:
     the curved aluminium part; --workpiece complex: the nickel freeform), or SCENARIO (a TOML file
     or a built-in name). Prints the metrics, writes the position and force figure and the run log
@@ -164,13 +166,7 @@ def run(scenario: str | None, workpiece: str | None, sets: Sequence[str], json_p
         if log.resolve() == Path(replay).resolve():
             raise ForcetrackError(f"--robot {robot_url!r}: the run's log {log} would overwrite the replayed "
                                   "file; give another --out")
-    live = None
-    if live_port is not None:
-        from .io.results import ARM_COLUMNS, ARM_UNITS
-        from .view.live import LiveView
-
-        live = LiveView(ARM_COLUMNS, ARM_UNITS, port=live_port).start()
-        click.echo(f"live: {live.url} (Foxglove: Open connection -> Foxglove WebSocket)", err=True)
+    live = _start_live(live_port, no_live, realtime or (robot_url or "").startswith(("udp://", "ur://")))
     try:
         with _progress(sc.name) as progress:
             res = simulate_arm(sc, trace=True, log=log, progress=progress, render=render_path, view=view,
@@ -237,6 +233,30 @@ def serve(scenario: str | None, sets: Sequence[str], host: str, port: int, allow
         server.close()
     st = server.stats()
     click.echo("served: " + ", ".join(f"{k} {v}" for k, v in st.items() if not isinstance(v, dict)), err=True)
+
+
+def _start_live(port: int | None, no_live: bool, realtime: bool) -> Any:
+    """The live view of a run (docs/live.md), started; None if not asked for. Asked for (--live
+    PORT), a port it cannot serve on is a one-line error before anything moves; a real-time run's
+    default server on 8765 that cannot start is said in one line, and the run goes on without it."""
+    if no_live:
+        if port is not None:
+            raise ForcetrackError("--live and --no-live: give one")
+        return None
+    if port is None and not realtime:
+        return None
+    from .io.results import ARM_COLUMNS, ARM_UNITS
+    from .view.live import DEFAULT_PORT, LiveView
+
+    try:
+        live = LiveView(ARM_COLUMNS, ARM_UNITS, port=DEFAULT_PORT if port is None else port).start()
+    except ForcetrackError as exc:
+        if port is not None:
+            raise
+        click.echo(f"live: not served ({exc}); the run goes on without it", err=True)
+        return None
+    click.echo(f"live: {live.url} (Foxglove: Open connection -> Foxglove WebSocket)", err=True)
+    return live
 
 
 def _report_arm(sc: Any, res: Any, out: Path, log: Path, json_path: str | None) -> None:
