@@ -1,6 +1,7 @@
 """The loop's fast paths give what the general code gives, bit for bit: oiac's step on floats
 (``oiac.step_scalar``) against its numpy step, the supervisor's merged per-period call
-(``Supervisor.force_command``) against ``force`` then ``command``. (The arm's fast paths:
+(``Supervisor.force_command``) against ``force`` then ``command``, the IK step's quaternion error on
+floats (``ik.rotation_error``) against MuJoCo's routines. (The arm's fast paths:
 tests/test_arm_speed_equal.py.)"""
 
 from __future__ import annotations
@@ -10,8 +11,11 @@ import math
 import numpy as np
 import pytest
 
+import mujoco
+
 from forcetrack.laws import oiac
 from forcetrack.laws.base import Reference
+from forcetrack.plants.ik import rotation_error
 from forcetrack.safety.supervisor import SafetyLimits, Supervisor
 
 
@@ -82,3 +86,50 @@ def test_force_command_is_force_then_command(kw):
         if a.trip is not None and k % 500 == 0:  # go on after a trip too: it keeps the first
             a.trip = b.trip = None
     assert a.counts["clamps"] > 100
+
+
+def _mju_rotation_error(a, c) -> np.ndarray:
+    """What ik_step computes: mju_negQuat, mju_mulQuat, mju_quat2Vel."""
+    cn, e, r = np.empty(4), np.empty(4), np.empty(3)
+    mujoco.mju_negQuat(cn, np.asarray(c, dtype=float))
+    mujoco.mju_mulQuat(e, np.asarray(a, dtype=float), cn)
+    mujoco.mju_quat2Vel(r, e, 1.0)
+    return r
+
+
+def test_rotation_error_is_mujocos_to_the_bit():
+    """Random unit quaternions, pairs that differ by a little (the IK's near its target), by
+    nothing (the axis below mjMINVAL), by nearly a half turn (the angle wrapped past pi), of
+    opposite signs, not normalised, and zeros of both signs, NaN and inf in them."""
+    rng = np.random.default_rng(9)
+    odd = [0.0, -0.0, math.nan, math.inf, -math.inf, 1e-300]
+    wrapped = small = 0
+    for k in range(60000):
+        a = rng.normal(size=4)
+        a /= np.linalg.norm(a)
+        kind = k % 6
+        if kind == 0:
+            c = rng.normal(size=4)
+            c /= np.linalg.norm(c)
+        elif kind == 1:
+            c = a + rng.normal(size=4) * 1e-9
+        elif kind == 2:
+            c = a.copy()
+        elif kind == 3:
+            c = -a + rng.normal(size=4) * 1e-6
+        elif kind == 4:
+            c = a + rng.normal(size=4) * 1e-3
+        else:
+            c = rng.normal(size=4) * 3.0
+        if k % 500 == 7:
+            (a if k % 1000 == 7 else c)[k % 4] = odd[(k // 500) % len(odd)]
+        want = _mju_rotation_error(a, c)
+        got = np.array(rotation_error(a.tolist(), c.tolist()))
+        if np.isnan(want).any():  # a NaN's sign is not kept (the operands' order may differ)
+            assert np.array_equal(np.isnan(want), np.isnan(got)) and _bits(want[~np.isnan(want)]) == _bits(
+                got[~np.isnan(got)]), (k, a, c)
+        else:
+            assert _bits(want) == _bits(got), (k, a, c, want, got)
+        wrapped += kind == 3 and bool(np.all(np.isfinite(want)))
+        small += kind == 2
+    assert wrapped > 1000 and small > 1000

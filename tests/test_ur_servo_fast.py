@@ -155,6 +155,10 @@ def test_the_arms_written_out_servo_is_ur_servo_step(servo, kw, monkeypatch):
                 arm.hold()
         states = [arm.exchange(target) for arm in arms]
         assert all(_states_equal(states[0], s) for s in states[1:]), k
+        # what the physics was given: the setpoint in ctrl (written only where it changed) and the
+        # tool force (its zero torque written once a period)
+        for arm in arms[1:]:
+            assert _same(arm.data.ctrl, ref.data.ctrl) and _same(arm.data.xfrc_applied, ref.data.xfrc_applied), k
         s0 = ref._srv
         for arm in arms[1:]:
             s = arm._srv

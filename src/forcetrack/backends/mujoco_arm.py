@@ -96,6 +96,8 @@ _quat2mat, _mj_step = mujoco.mju_quat2Mat, mujoco.mj_step
 _contact_force = mujoco.mj_contactForce
 _sin, _floor = math.sin, math.floor
 _EPS = ur_servo._EPS
+#: np.empty bound once (numpy's module has a __getattr__: Python does not specialise np.<name>)
+_empty = np.empty
 
 
 def _only_pair(m: mujoco.MjModel, g1: int, g2: int) -> bool:
@@ -206,6 +208,10 @@ class MujocoArm:
         self._sq: list[float] | None = None
         self._sqd: list[float] | None = None
         self._sph = 0.0
+        # True while ctrl holds gear * _sq as the fast path last wrote it (nothing else has written
+        # ctrl or the setpoint since: start(), hold() and the _srv setter clear it), so a substep
+        # without a tick need not write the same values again
+        self._ctrl_sq = False
         self._servo_fast = cfg.servo is not None
         self._tick = ur_servo.ticker(cfg.servo, self.arm.n) if cfg.servo is not None else None
         self._h = float(cfg.servo.internal_dt) if cfg.servo is not None else 0.0
@@ -239,6 +245,7 @@ class MujocoArm:
 
     @_srv.setter
     def _srv(self, state: ur_servo.State | None) -> None:
+        self._ctrl_sq = False  # a new setpoint: ctrl no longer holds it
         if state is None:
             self._sq = self._sqd = None
             self._sph = 0.0
@@ -330,11 +337,12 @@ class MujocoArm:
             if self._vibration_only:  # _apply_forces(), written out (the same arithmetic)
                 xf, zx, omega = self._xf, self._tcp_xmat, self.omega
                 v1, v2 = self.vib
+                xf[3], xf[4], xf[5] = 0.0, 0.0, 0.0  # no torque (mj_step leaves xfrc_applied as it is)
                 for i in range(n):
                     w = omega * ((k0 + i) * dt)
                     fv = v1 * _sin(w) + v2 * _sin(2.0 * w + 0.5)
                     z = zx.tolist()  # the tool axis (world) is its column 2
-                    xf[0], xf[1], xf[2], xf[3], xf[4], xf[5] = fv * z[2], fv * z[5], fv * z[8], 0.0, 0.0, 0.0
+                    xf[0], xf[1], xf[2] = fv * z[2], fv * z[5], fv * z[8]
                     _mj_step(m, d)
             else:
                 tb = self._tb
@@ -343,7 +351,8 @@ class MujocoArm:
                     _mj_step(m, d)
         elif self._servo_fast:  # UR's servoJ: the general path below, written out (the same arithmetic:
             # the ticks of each substep from the phase as ur_servo.step counts them, ur_servo.ticker's
-            # tick on the state's floats, the setpoint into ctrl every substep as step's is)
+            # tick on the state's floats, the setpoint into ctrl as step's is every substep, written
+            # where it changed: the general path writes the same values again)
             sq, sqd, tick = self._sq, self._sqd, self._tick
             q_t = q_in.tolist()
             n, dt = self.n_sub, self._dt
@@ -358,6 +367,9 @@ class MujocoArm:
             v1, v2 = self.vib
             tb = self._tb
             ticks = plan[0]
+            written, self._ctrl_sq = self._ctrl_sq, False  # (True again once the substeps are done)
+            if vib:
+                xf[3], xf[4], xf[5] = 0.0, 0.0, 0.0  # no torque (mj_step leaves xfrc_applied as it is)
             for i in range(n):
                 nt = ticks[i]  # ur_servo.step's ticks in this physics step; the setpoint held between
                 if nt:
@@ -365,20 +377,24 @@ class MujocoArm:
                     if nt > 1:
                         for _ in range(nt - 1):
                             tick(sq, sqd, q_t)
-                if ctrl is None:
-                    d.ctrl[self.arm.actuator_ids] = self.arm.actuator_gear * np.array(sq)
-                elif unit:  # gear 1: gear * q is q
-                    ctrl[:] = sq
-                else:
-                    np.multiply(self._gear, np.array(sq), ctrl)
-                if vib:  # _apply_forces(), written out
+                    written = False
+                if not written:  # (after no tick since ctrl was set, the same values are there)
+                    if ctrl is None:
+                        d.ctrl[self.arm.actuator_ids] = self.arm.actuator_gear * np.array(sq)
+                    elif unit:  # gear 1: gear * q is q
+                        ctrl[:] = sq
+                    else:
+                        np.multiply(self._gear, np.array(sq), ctrl)
+                    written = True
+                if vib:  # _apply_forces(), written out (its zero torque set above)
                     w = omega * ((k0 + i) * dt)
                     fv = v1 * _sin(w) + v2 * _sin(2.0 * w + 0.5)
                     z = zx.tolist()
-                    xf[0], xf[1], xf[2], xf[3], xf[4], xf[5] = fv * z[2], fv * z[5], fv * z[8], 0.0, 0.0, 0.0
+                    xf[0], xf[1], xf[2] = fv * z[2], fv * z[5], fv * z[8]
                 else:
                     self._apply_forces((k0 + i) * dt, tb)
                 _mj_step(m, d)
+            self._ctrl_sq = True
             self._sph = plan[1]
         else:  # UR's servoJ (lookahead_time, gain) turns them into setpoints each physics step
             arm = self.arm
@@ -394,6 +410,7 @@ class MujocoArm:
         """Hold the joints at where they are now (the next exchanges with None keep them there)."""
         self._hold_q = self.arm.q(self.data).copy()
         self.data.ctrl[self.arm.actuator_ids] = self.arm.actuator_gear * self._hold_q
+        self._ctrl_sq = False
         if self._srv is not None:  # the servo's setpoint stops there too
             self._srv = ur_servo.init(self.cfg.servo, self._hold_q)
 
@@ -481,7 +498,7 @@ class MujocoArm:
         wrench = self._zeros6.copy()  # [force; 0, 0, 0]
         wrench[0], wrench[1], wrench[2] = R0 * fx + R1 * fy + R2 * fz, R3 * fx + R4 * fy + R5 * fz, \
             R6 * fx + R7 * fy + R8 * fz
-        quat = np.empty(4)
+        quat = _empty(4)
         _mat2quat(quat, xmat)
         qpos = self._qpos
         q = qpos.copy() if qpos is not None else self.arm.q(self.data).copy()

@@ -10,6 +10,8 @@ The control tick calls ``ik_step`` once a period, so it is written for speed (ab
 UR5e here; ``benchmark_ik_step`` measures it): MuJoCo's own mju_* routines for the 6 x 6 Cholesky
 solve and the quaternion error, buffers and views into the MjData allocated once per arm and
 unpacked at once, no np.cross, no np.linalg, no clip where every joint is well inside its range.
+``ik_stepper`` (the loop's step) takes the quaternion error's last three routines on Python floats
+(:func:`rotation_error`, the same floats to the bit).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import numpy as np
 
 from .arm_model import ArmModel
 
-__all__ = ["dls_step", "pose_error", "ik_step", "ik_stepper", "solve_ik", "benchmark_ik_step",
+__all__ = ["dls_step", "pose_error", "ik_step", "ik_stepper", "rotation_error", "solve_ik", "benchmark_ik_step",
            "DEFAULT_DAMPING", "DEFAULT_MAX_DQ"]
 
 #: lambda of the DLS step (m for the linear rows, rad for the angular: one number for both).
@@ -32,6 +34,7 @@ DEFAULT_DAMPING = 1e-2
 DEFAULT_MAX_DQ = 0.1
 
 _F64 = np.dtype(np.float64)
+_ndarray = np.ndarray
 # MuJoCo's routines, looked up once (the per-period step calls about fifteen of them)
 _kinematics, _fwd_kinematics, _jac_site = mujoco.mj_kinematics, mujoco.mj_fwdKinematics, mujoco.mj_jacSite
 _subtract = np.subtract
@@ -40,6 +43,40 @@ _sub3, _mat2quat, _neg_quat, _mul_quat, _quat2vel = (mujoco.mju_sub3, mujoco.mju
 _mul_mat_mat_t, _add_to_scl, _chol_factor, _chol_solve, _mul_mat_t_vec, _scl = (
     mujoco.mju_mulMatMatT, mujoco.mju_addToScl, mujoco.mju_cholFactor, mujoco.mju_cholSolve,
     mujoco.mju_mulMatTVec, mujoco.mju_scl)
+_atan2, _sqrt = math.atan2, math.sqrt
+_PI, _MINUS_TWO_PI = math.pi, -2.0 * math.pi
+#: mjMINVAL: below it mju_normalize3 gives the x axis
+_MINVAL = 1e-15
+
+
+def rotation_error(a: Any, c: Any) -> tuple[float, float, float]:
+    """The rotation vector (rad, angle in (-pi, pi]) of the quaternion a * conj(c), for unit
+    quaternions a and c (w, x, y, z; four floats each): what ``mju_negQuat(cn, c)``,
+    ``mju_mulQuat(e, a, cn)``, ``mju_quat2Vel(r, e, 1.0)`` write into r, on Python floats: the
+    same operations in the same order as libmujoco (4.0.1, the version pinned) makes them, as its
+    compiler arranged them (read from its machine code: each component of the product is
+    (a0 b_i +- a1 b_j) + (+-a2 b_k +- a3 b_l)), so the same floats to the bit (a NaN's sign
+    aside; tests/test_loop_fast.py holds them equal on random and odd inputs). Three calls into
+    MuJoCo cost more than this arithmetic in the per-period IK step (``ik_stepper``)."""
+    a0, a1, a2, a3 = a
+    c0, c1, c2, c3 = c
+    b1, b2, b3 = -c1, -c2, -c3  # mju_negQuat: conj(c) = (c0, b1, b2, b3)
+    # mju_mulQuat(e, a, conj(c))
+    e0 = (a0 * c0 - a1 * b1) + (-a2 * b2 + -a3 * b3)
+    e1 = (a0 * b1 + a1 * c0) + (a2 * b3 + -a3 * b2)
+    e2 = (a0 * b2 - a1 * b3) + (a2 * c0 + a3 * b1)
+    e3 = (a0 * b3 + a1 * b2) + (-a2 * b1 + a3 * c0)
+    # mju_quat2Vel(r, e, 1): the axis normalised (mju_normalize3), twice atan2(|axis|, e0) wrapped
+    # into (-pi, pi], times the axis (the division by dt = 1 changes nothing)
+    norm = _sqrt(e1 * e1 + e2 * e2 + e3 * e3)
+    speed = _atan2(norm, e0)
+    speed = speed + speed
+    if speed > _PI:
+        speed = speed + _MINUS_TWO_PI
+    if norm < _MINVAL:  # the axis (1, 0, 0)
+        return speed, 0.0 * speed, 0.0 * speed
+    inv = 1.0 / norm
+    return e1 * inv * speed, e2 * inv * speed, e3 * inv * speed
 
 
 def dls_step(J: np.ndarray, err6: np.ndarray, damping: float) -> np.ndarray:
@@ -201,7 +238,7 @@ def ik_stepper(arm: ArmModel, data: mujoco.MjData | None = None, damping: float 
                max_dq: float = DEFAULT_MAX_DQ) -> Callable[[np.ndarray, Any, Any], np.ndarray]:
     """``ik_step`` with its settings fixed, for a control loop: ``step(q, target_pos, target_quat)``
     returns what ``ik_step(arm, data, q, target_pos, R, damping, max_dq)`` does, bit for bit, where
-    target_quat (a float64 array: w, x, y, z) is ``mju_mat2Quat`` of R.
+    target_quat (w, x, y, z: a float64 array, or four floats) is ``mju_mat2Quat`` of R.
 
     ik_step's checks and conversions are made here, once: max_dq is one float and the gain 1, the
     buffers and the views into data are the step's own (data: a scratch MjData of arm.model, None:
@@ -216,7 +253,7 @@ def ik_stepper(arm: ArmModel, data: mujoco.MjData | None = None, damping: float 
     qslice = w.qslice
     qpos = data.qpos[qslice] if isinstance(qslice, slice) else None  # a view
     jac, jacp, jacr, A, A_flat, eye_flat = w.jac, w.jacp, w.jacr, w.A, w.A_flat, w.eye_flat
-    err, err_p, err_r, qc, qcn, qe, y, dq = w.err, w.err_p, w.err_r, w.qc, w.qcn, w.qe, w.y, w.dq
+    err, err_p, qc, y, dq = w.err, w.err_p, w.qc, w.y, w.dq
     J = jac if w.all_dofs else None
     dof_adr = arm.dof_adr
     damping = float(damping)
@@ -234,9 +271,10 @@ def ik_stepper(arm: ArmModel, data: mujoco.MjData | None = None, damping: float 
         _fwd_kinematics(m, data)
         _subtract(target_pos, xpos, err_p)  # p_t - p: mju_sub3's differences, by numpy (a cheaper call)
         _mat2quat(qc, xmat)
-        _neg_quat(qcn, qc)
-        _mul_quat(qe, target_quat, qcn)  # R_t R^T as a quaternion
-        _quat2vel(err_r, qe, 1.0)  # its rotation vector, angle in (-pi, pi]
+        # R_t R^T as a quaternion and its rotation vector: ik_step's mju_negQuat, mju_mulQuat and
+        # mju_quat2Vel, on floats (rotation_error), into err's last three entries
+        err[3], err[4], err[5] = rotation_error(
+            target_quat.tolist() if type(target_quat) is _ndarray else target_quat, qc.tolist())
         _jac_site(m, data, jacp, jacr, site)
         Jd = J if J is not None else np.ascontiguousarray(jac[:, dof_adr])
         _mul_mat_mat_t(A, Jd, Jd)

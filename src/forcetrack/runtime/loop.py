@@ -108,13 +108,16 @@ class LoopOutcome:
 
 
 _F64 = np.dtype(np.float64)
+#: numpy's names the per-period code uses, bound once (numpy's module has a __getattr__, so
+#: Python does not specialise ``np.<name>`` lookups: each costs a module lookup)
+_ndarray = np.ndarray
 
 
 def _finite(target: Any) -> bool:
-    if type(target) is np.ndarray:  # the axis: a position per member
+    if type(target) is _ndarray:  # the axis: a position per member
         return bool(np.isfinite(target).all())
     p, q = target.pos, target.quat
-    if type(p) is np.ndarray and type(q) is np.ndarray and p.dtype is _F64 and q.dtype is _F64:
+    if type(p) is _ndarray and type(q) is _ndarray and p.dtype is _F64 and q.dtype is _F64:
         p, q = p.tolist(), q.tolist()  # the same floats, without a conversion per entry
         isf = math.isfinite
         # a finite sum has no inf or NaN in it (a sum that overflows is checked entry by entry)
@@ -261,7 +264,7 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
                 if retreat_from - X_cmd >= retreat:
                     break
             F_m = st.F_true
-            if type(F_m) is not np.ndarray and F_m != F_m:  # a robot: the measured force
+            if type(F_m) is not _ndarray and F_m != F_m:  # a robot: the measured force
                 F_m = F_read
             if shaped:
                 F_max_seen = np.maximum(F_max_seen, F_m)

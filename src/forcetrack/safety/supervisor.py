@@ -141,6 +141,9 @@ class Trip(NamedTuple):
 
 
 _INF = math.inf
+#: numpy's names the per-period code uses, bound once (numpy's module has a __getattr__, so
+#: Python does not specialise ``np.<name>`` lookups: each costs a module lookup)
+_ndarray = np.ndarray
 
 
 def _json(x: float) -> float | None:
@@ -215,7 +218,7 @@ class Supervisor:
                        f"the reading {_fmt(F)} N is at the sensor's range {z:g} N at t = {t:.4f} s")
         frozen_periods = self._frozen_periods
         if frozen_periods:
-            w = wrench.tolist() if type(wrench) is np.ndarray or hasattr(wrench, "tolist") else list(wrench)
+            w = wrench.tolist() if type(wrench) is _ndarray or hasattr(wrench, "tolist") else list(wrench)
             if in_contact and w == self._w_last and self._stale == 0:
                 self._frozen += 1
                 if self._frozen >= frozen_periods:
@@ -324,7 +327,7 @@ class Supervisor:
 
     def target(self, t: float, pos: Any) -> None:
         """The TCP target position (m, base frame): its speed and the workspace box."""
-        p = pos.tolist() if type(pos) is np.ndarray or hasattr(pos, "tolist") else [float(v) for v in pos]
+        p = pos.tolist() if type(pos) is _ndarray or hasattr(pos, "tolist") else [float(v) for v in pos]
         p0, p1, p2 = p[0], p[1], p[2]
         s = p0 + p1 + p2
         if not -_INF < s < _INF:  # not finite: a NaN passes every comparison below

@@ -15,11 +15,14 @@ import numpy as np
 __all__ = ["axial_force", "tool_axis", "Tare"]
 
 _F64 = np.dtype(np.float64)
+#: numpy's names the per-period code uses, bound once (numpy's module has a __getattr__, so
+#: Python does not specialise ``np.<name>`` lookups: each costs a module lookup)
+_ndarray = np.ndarray
 
 
 def _floats(v: Any, n: int) -> Any:
     """The first n entries of v as Python floats (a float64 array at once, as float(v[i]) gives)."""
-    if type(v) is np.ndarray and v.dtype is _F64:
+    if type(v) is _ndarray and v.dtype is _F64:
         return v.tolist()
     return [float(v[i]) for i in range(n)]
 
@@ -34,7 +37,7 @@ def tool_axis(quat: Any) -> tuple[float, float, float]:
 def axial_force(wrench: Any, quat: Any) -> float:
     """F (N): minus the wrench's force along the tool axis, i.e. how hard the part pushes the tool
     back (the normal force when the tool stands on the normal)."""
-    if type(quat) is np.ndarray and type(wrench) is np.ndarray and quat.dtype is _F64 and wrench.dtype is _F64:
+    if type(quat) is _ndarray and type(wrench) is _ndarray and quat.dtype is _F64 and wrench.dtype is _F64:
         # tool_axis() and the product written out on Python floats (the same arithmetic)
         w, x, y, z = quat.tolist()[:4]
         f = wrench.tolist()

@@ -33,6 +33,9 @@ __all__ = ["PHASES", "TaskTimes", "PolishingTask"]
 PHASES = ("settle", "approach", "dwell", "track", "retreat")
 
 _F64 = np.dtype(np.float64)
+#: numpy's names the per-period code uses, bound once (numpy's module has a __getattr__, so
+#: Python does not specialise ``np.<name>`` lookups: each costs a module lookup)
+_ndarray, _empty = np.ndarray, np.empty
 
 
 @dataclass(frozen=True)
@@ -142,11 +145,11 @@ class PolishingTask:
             a0, a1, a2 = a0 * k, a1 * k, a2 * k
             R9 = self._R9
             R9[:] = (a0, z1 * a2 - z2 * a1, z0, a1, z2 * a0 - z0 * a2, z1, a2, z0 * a1 - z1 * a0, z2)
-            quat = np.empty(4)
+            quat = _empty(4)
             (_MAT2QUAT or _mat2quat())(quat, R9)
             self._last_q = (n0, n1, n2, quat.copy())
         self._last_n = n if type(n) is tuple else None  # a tuple cannot have changed since
-        pos = np.empty(3)
+        pos = _empty(3)
         pos[0], pos[1], pos[2] = p[0] - X * n0, p[1] - X * n1, p[2] - X * n2
         return _new_tuple(PoseTarget, (pos, quat))  # PoseTarget(pos, quat), without its Python __new__
 
@@ -167,7 +170,7 @@ class PolishingTask:
     @staticmethod
     def along_normal(tcp: Any, p: Any, n: Any) -> float:
         """X_a (m): the TCP's position along the told normal, positive into the part."""
-        if type(tcp) is np.ndarray and tcp.dtype is _F64:
+        if type(tcp) is _ndarray and tcp.dtype is _F64:
             tcp = tcp.tolist()  # Python floats: the same values as numpy's scalars, faster
         return -((tcp[0] - p[0]) * n[0] + (tcp[1] - p[1]) * n[1] + (tcp[2] - p[2]) * n[2])
 
