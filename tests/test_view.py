@@ -282,18 +282,22 @@ def test_live_needs_an_arm(capsys: pytest.CaptureFixture[str]) -> None:
         assert err == ["forcetrack: --view, --render and --live need an arm plant (robot.plant = 'ur5e' or 'mjcf')"]
 
 
-def test_live_view_copies_a_row_only_when_a_publication_is_due() -> None:
-    """append() on the loop's thread keeps (a copy of) at most one row per 1/rate s, and drops the
-    others without touching them; the loop may reuse its buffers."""
-    live = LiveView(ARM_COLUMNS, ARM_UNITS, port=0, rate=1e-3)  # one row per 1000 s: the first only
-    q = np.arange(6.0)
-    row = {c: 0.0 for c in ARM_COLUMNS} | {"q": q}
-    live.append(row)
-    kept = live._row
-    assert kept is not None and kept["q"] is not q and np.array_equal(kept["q"], np.arange(6.0))
-    q[:] = -1.0  # the loop reuses its buffer: the copy is unchanged
-    live.append(row)
-    assert live._row is kept and np.array_equal(kept["q"], np.arange(6.0))
+def test_live_view_writes_a_row_only_when_a_publication_is_due() -> None:
+    """append() on the loop's thread writes at most one row per 1/rate s into the shared block (a
+    seqlock: its counter even once the row is complete) and drops the others without touching
+    it; the loop may reuse its buffers."""
+    with LiveView(ARM_COLUMNS, ARM_UNITS, port=0, rate=1e-3) as live:  # one row per 1000 s
+        q = np.arange(6.0)
+        row = {c: 0.5 for c in ARM_COLUMNS} | {"q": q, "tcp_pos": np.ones(3), "tcp_quat": np.ones(4),
+                                                "wrench": np.zeros(6)}
+        live.append(row)
+        buf = live._buf
+        assert buf[0] == 2.0  # written once, complete
+        i = next(off for c, off, n in live._layout if c == "q")
+        assert np.array_equal(buf[i:i + 6], np.arange(6.0))
+        q[:] = -1.0  # the loop reuses its buffer: the block is unchanged
+        live.append(row)
+        assert buf[0] == 2.0 and np.array_equal(buf[i:i + 6], np.arange(6.0))
 
 
 def test_live_rate_must_be_positive() -> None:
@@ -353,3 +357,46 @@ def test_real_time_runs_serve_live_by_default(capsys: pytest.CaptureFixture[str]
             assert capsys.readouterr().err.startswith(f"live: ws://127.0.0.1:{DEFAULT_PORT} ")
         finally:
             live.close()
+
+
+def test_a_real_time_runs_log_makes_its_3d_messages_at_the_end(default_run: Path, tmp_path: Path) -> None:
+    """On the wall clock the log's writer thread keeps the rows due and the 3D messages are written
+    when the log closes (their kinematics would take the GIL from the loop): the same messages,
+    at the same times, as the sim clock's log writes as it goes."""
+    import forcetrack as ft
+    from forcetrack.arm_run import arm_scene
+    from forcetrack.log import McapLog
+    from forcetrack.runtime.build import make_task
+
+    sc = ft.load_scenario("paper-ur5e-curved")
+    data = read_mcap_log(default_run)
+    n = 400
+    rows = [{c: (data[c][i].tolist() if data[c].ndim == 2 else float(data[c][i])) for c in ARM_COLUMNS}
+            for i in range(n)]
+    out = {}
+    for defer in (False, True):
+        scene, _ = arm_scene(sc, make_task(sc))
+        scene.defer = defer
+        path = tmp_path / f"{defer}.mcap"
+        with McapLog(path, ARM_COLUMNS, units=ARM_UNITS, extra=scene) as log:
+            for r in rows:
+                log.append(r)
+            log.flush()
+            written = sum(1 for t, *_ in _mcap_cut_topics(path) if t == TOPIC_TF)
+        assert written == (0 if defer else n // 10)  # deferred: none while the run goes
+        out[defer] = [(t, lt, p) for t, lt, p in _mcap(path)[2] if t != TOPIC_STATE]
+    assert out[True] == out[False]
+
+
+def _mcap_cut_topics(path: Path) -> list[tuple[str, int]]:
+    """(topic, log time) of the messages of a file still being written (front to back)."""
+    from forcetrack.log import _mcap_records
+    from mcap.records import Channel, Message
+
+    topics, out = {}, []
+    for rec in _mcap_records(path, [False]):
+        if isinstance(rec, Channel):
+            topics[rec.id] = rec.topic
+        elif isinstance(rec, Message):
+            out.append((topics[rec.channel_id], rec.log_time))
+    return out

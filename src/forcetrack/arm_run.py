@@ -53,7 +53,7 @@ def simulate_arm(sc: Any, *, trace: bool = False, log: str | Path | None = None,
     in-process); ``clock``: "sim" (as fast as possible) or "wall" (real time). ``render``: a PNG of
     the scene half way along the path; ``view``: MuJoCo's viewer, where a display exists; ``live``:
     a started :class:`~forcetrack.view.live.LiveView` that serves the run while it goes (given the
-    3D view here if it has none). A safety
+    scenario here for its 3D view if it has none). A safety
     stop raises :class:`SafetyStop` whose ``partial`` is the RunResult up to the stop (its log
     complete)."""
     task = make_task(sc)
@@ -85,13 +85,15 @@ def simulate_arm(sc: Any, *, trace: bool = False, log: str | Path | None = None,
         if Path(log).suffix.lower() == ".mcap":  # the 3D view (Foxglove's well-known messages)
             scene, why = arm_scene(sc, task, robot)
             if scene is not None:
+                # a real-time run: the 3D messages made when it ends, not on the GIL the loop needs
+                scene.defer = clock == "wall" or bool(getattr(robot, "paced", False))
                 options["extra"] = scene
             else:
                 meta["view"] = why
         writer = open_log(log, ARM_COLUMNS, units=ARM_UNITS, metadata=meta, **options)
     sinks = [s for s in (writer, live) if s is not None]
-    if live is not None and live.scene is None:
-        live.set_scene(arm_scene(sc, task, robot)[0])
+    if live is not None and not live.scene_note:  # the publisher builds the arm from the scenario
+        live.set_scenario(sc)
     try:
         try:
             out = run_task(backend, task, ctl, clock=clk, sinks=sinks, keep_rows=trace,

@@ -60,15 +60,13 @@ class GcPause:
         self._was_enabled = None
 
 
-def set_fifo(priority: int = 80) -> str:
-    """Ask for SCHED_FIFO (priority 80: the loops; lower for a helper thread, which must not be
-    preempted by ordinary processes while it holds the GIL) for the calling thread; say what was
-    granted."""
+def set_fifo() -> str:
+    """Ask for SCHED_FIFO (priority 80); say what was granted."""
     if not hasattr(os, "sched_setscheduler"):
         return "SCHED_FIFO not available on this platform: ordinary scheduling"
     try:  # children (a server, a viewer) do not inherit it
-        os.sched_setscheduler(0, os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0), os.sched_param(priority))
-        return f"SCHED_FIFO priority {priority}"
+        os.sched_setscheduler(0, os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0), os.sched_param(80))
+        return "SCHED_FIFO priority 80"
     except (PermissionError, OSError) as exc:
         return f"SCHED_FIFO refused ({exc.strerror or exc}): ordinary scheduling"
 
