@@ -95,7 +95,7 @@ def main() -> None:
     if a.only == "wall":
         return
     srv = subprocess.Popen([sys.executable, "-m", "forcetrack", "serve", "paper-ur5e-curved", "--set",
-                            "path.kind=raster", "--set", "path.step_over=0.002", "--duration", str(a.seconds + 30)],
+                            "path.kind=raster", "--set", "path.step_over=0.002", "--duration", str((2 if a.live else 1) * a.seconds + 30)],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         url = srv.stdout.readline().split()[-1]

@@ -354,6 +354,8 @@ def test_real_time_runs_serve_live_by_default(capsys: pytest.CaptureFixture[str]
     if live is not None:  # 8765 free again (another program may hold it)
         try:
             assert live.port == DEFAULT_PORT
+            assert capsys.readouterr().err == ""  # said at the run's first row, not before
+            live.append({c: 0.0 for c in ARM_COLUMNS})
             assert capsys.readouterr().err.startswith(f"live: ws://127.0.0.1:{DEFAULT_PORT} ")
         finally:
             live.close()

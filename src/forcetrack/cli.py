@@ -255,7 +255,8 @@ def _start_live(port: int | None, no_live: bool, realtime: bool) -> Any:
             raise
         click.echo(f"live: not served ({exc}); the run goes on without it", err=True)
         return None
-    click.echo(f"live: {live.url} (Foxglove: Open connection -> Foxglove WebSocket)", err=True)
+    live.on_first_row = lambda v: click.echo(f"live: {v.url} (Foxglove: Open connection -> Foxglove WebSocket)",
+                                             err=True)
     return live
 
 
@@ -380,6 +381,58 @@ def reproduce(study: str, out_dir: str | None, reproduction_path: str | None) ->
 
 
 @cli.command()
+@click.argument("scenario", shell_complete=_complete_scenario)
+@click.option("--grid", "grids", multiple=True, metavar="KEY=a:b:n|KEY=v1,v2,...",
+              help="A numeric key to vary (repeatable): n points from a to b (linspace), or a list; several "
+                   "give their Cartesian product.")
+@click.option("--random", "random_n", type=int, default=None, metavar="N",
+              help="Draw N members uniformly within each a:b (a list: one of its values) instead of the grid.")
+@click.option("--seed", type=int, default=None, help="Seed of the --random draws and of the members' run.seed "
+              "(member m: 2**32 SEED + m) [default: the scenario's run.seed].")
+@click.option("--common-noise", is_flag=True, help="Every member with the scenario's run.seed: one noise "
+              "realisation for all (compares designs on the same noise).")
+@click.option("--jobs", type=int, default=1, show_default=True, help="Worker processes (local) or CPUs of a "
+              "local Ray.")
+@click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+              help="Run the tasks here or on Ray (the cluster extra).")
+@click.option("--address", default=None, metavar="HOST:PORT", help="--engine ray: the Ray cluster's head "
+              "(HOST:6379) [default: a local Ray].")
+@click.option("--chunk", type=int, default=None, help="Members per task and per part file [default: 10000 on "
+              "the axis, 1 on an arm].")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
+              help="Folder for results.parquet, results.csv, parts/ and sweep.json; rerun with the same "
+                   "folder and arguments to resume.")
+@click.option("--yes", is_flag=True, help="Run more than 1,000,000 members on the axis or 10,000 on an arm.")
+@_set_option
+def sweep(scenario: str, grids: Sequence[str], random_n: int | None, seed: int | None, common_noise: bool,
+          jobs: int, engine: str, address: str | None, chunk: int | None, out_dir: str, yes: bool,
+          sets: Sequence[str]) -> None:
+    """Run SCENARIO (a TOML file or a built-in name) over a grid or random draws of numeric keys;
+    results stream to OUT/results.parquet and OUT/results.csv, one row a member (docs/sweep.md)."""
+    from . import sweep as S
+
+    sc = _load(scenario, sets)
+    plan = S.plan_sweep(sc, grids, random=random_n, seed=seed, common_noise=common_noise, yes=yes,
+                        source=scenario, sets=sets)
+    args = {"scenario": scenario, "set": list(sets), "grid": list(grids), "random": random_n, "seed": seed,
+            "common_noise": common_noise, "jobs": jobs, "engine": engine, "address": address, "chunk": chunk}
+    with _progress(f"sweep {sc.name}") as progress:
+        res = S.run_sweep(plan, out_dir, jobs=jobs, engine=engine, address=address, chunk=chunk,
+                          progress=progress, arguments=args)
+    click.echo(f"sweep {sc.name}: {res.members} members: {res.done} run now, {res.skipped} skipped (done before), "
+               f"{res.stopped} stopped by the supervisor, {res.refused} refused; wall time {res.wall_time:.3g} s")
+    if res.best is None:
+        click.echo("best member: none (no member has a finite force_error_rms)")
+    else:
+        b = res.best
+        keys = ", ".join(f"{k} = {b[k]!r}" for k in dict.fromkeys([*plan.keys, "run.seed"]))
+        click.echo(f"best member by force_error_rms: {b['member']} ({keys}): {b['force_error_rms']:.6g} N")
+        click.echo(f"  {res.reproduce}")
+    for f in res.files:
+        click.echo(f"wrote {f}{'/' if f.is_dir() else ''}", err=True)
+
+
+@cli.command()
 @click.option("--plant", type=click.Choice(["axis", "ur5e"]), default="axis", show_default=True)
 @click.option("--quick", is_flag=True, help="Short runs (under two minutes on the axis).")
 @_json_option
@@ -422,6 +475,63 @@ def bench(plant: str, quick: bool, json_path: str | None, out_dir: str, md_path:
         click.echo(line)
     click.echo(str(res))
     _write_json(json_path, "bench", res.to_dict())
+
+
+class _NoFeasible(click.ClickException):
+    """tune found no trial that meets the margins: one line, exit code 1 (the search ran; its
+    outputs are written)."""
+
+    exit_code = 1
+
+
+@cli.command("tune")
+@click.argument("scenarios", nargs=-1, required=True, shell_complete=_complete_scenario)
+@click.option("--keys", default="controller.B_r", show_default=True, metavar="KEY[,KEY...]",
+              help="The [controller] gains to tune, comma-separated, e.g. controller.B_r,controller.K_r.")
+@click.option("--range", "ranges", multiple=True, metavar="KEY=LO:HI[:log|lin]",
+              help="A key's range (repeatable), in its unit; log-sampled when LO > 0 [default: a decade either "
+                   "side of the scenario's value, within the key's bounds].")
+@click.option("--objective", type=click.Choice(["mean", "max"]), default="mean", show_default=True,
+              help="force_error_rms averaged over the scenarios, or the worst.")
+@click.option("--min-phase-margin", "min_pm", type=float, default=45.0, show_default=True,
+              help="Every scenario's loop needs at least this phase margin (deg).")
+@click.option("--min-gain-margin-db", "min_gm", type=float, default=6.0, show_default=True,
+              help="Every scenario's loop needs at least this gain margin (dB).")
+@click.option("--trials", type=int, default=64, show_default=True, help="Candidates evaluated in all.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sampler (the noise is run.seed).")
+@_set_option
+@_json_option
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=str(DEFAULT_OUT / "tune"),
+              show_default=True, help="Folder for tune.png and tune.html.")
+def tune_command(scenarios: Sequence[str], keys: str, ranges: Sequence[str], objective: str, min_pm: float,
+                 min_gm: float, trials: int, seed: int, sets: Sequence[str], json_path: str | None,
+                 out_dir: str) -> None:
+    """The gains that minimise the force error over the axis SCENARIOs (TOML files or built-in
+    names) with every loop stable at the minimum margins (docs/tune.md). Prints the best gains, their
+    error and margins; writes OUT/tune.png and OUT/tune.html (error against margins, every trial).
+    Exit code 1 when no trial meets the margins."""
+    from . import tuning as T
+
+    parsed: dict[str, tuple[float, float, bool | None]] = {}
+    for text in ranges:
+        key, lo, hi, log = T.parse_range(text)
+        if key in parsed:
+            raise ForcetrackError(f"tune: --range {key}: given twice")
+        parsed[key] = (lo, hi, log)
+    scs = [_load(s, sets) for s in scenarios]
+    with _progress("tune") as progress:
+        res = T.tune(scs, keys, parsed, objective=objective, min_phase_margin=min_pm, min_gain_margin_db=min_gm,
+                     trials=trials, seed=seed, progress=progress)
+    for line in T.summary_lines(res, scenarios, sets):
+        click.echo(line)
+    out = Path(out_dir)
+    click.echo(f"wrote {T.plot_tune(res, out / 'tune.png')}", err=True)
+    click.echo(f"wrote {T.write_tune_page(res, out / 'tune.html')}", err=True)
+    _write_json(json_path, "tune", res.to_dict())
+    if res.best is None:
+        raise _NoFeasible(f"tune: no trial of {len(res.trials)} meets phase margin >= {min_pm:g} deg and gain margin "
+                          f">= {min_gm:g} dB on every scenario (nearest: trial {res.best_infeasible.index}: "
+                          f"{res.best_infeasible.why}); lower the minimums, widen the ranges or tune other keys")
 
 
 @cli.command()

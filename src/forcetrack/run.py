@@ -65,10 +65,15 @@ class BatchResult:
     safety: dict[str, Any] | None = None
     #: the time the run ended (s): the duration, or earlier when every member was stopped
     t_end: float = 0.0
+    #: each member's own ``run.seed`` (``simulate_batch(seeds=...)``), or None
+    seeds: np.ndarray | None = None
 
     def scenario(self, i: int) -> Scenario:
-        """The full scenario of batch member i."""
-        return self.base.with_overrides({k: _py(v[i]) for k, v in self.overrides.items()})
+        """The full scenario of batch member i (with its own ``run.seed`` where it has one)."""
+        ov = {k: _py(v[i]) for k, v in self.overrides.items()}
+        if self.seeds is not None:
+            ov["run.seed"] = int(self.seeds[i])
+        return self.base.with_overrides(ov)
 
     def member(self, i: int) -> RunResult:
         """Member i's RunResult: its metrics, trace and safety verdict (stopped, and the trip if one)."""
@@ -125,14 +130,20 @@ def simulate(scenario: Scenario, *, trace: bool = False, log: str | Path | None 
 def simulate_batch(base: Scenario, overrides: Mapping[str, Sequence[Any]] | None = None, *,
                    trace: bool = False, log: str | Path | None = None,
                    progress: Callable[[float], None] | None = None,
-                   common_noise: bool = False, members: int | None = None) -> BatchResult:
+                   common_noise: bool = False, members: int | None = None,
+                   seeds: Sequence[int] | None = None) -> BatchResult:
     """Run ``base`` with numeric keys varied over a batch: ``{"controller.K_r": [0.6, 1, 1.6]}``
     (all lists the same length N; member i takes element i of each). Values are validated against
     the schema like a scenario's. ``members`` = N without overrides runs N copies of ``base`` (N noise
     realisations). Each member draws its own sensor noise and gain error from the run's seed, unless
     ``common_noise``: then all members share one draw (common random numbers, for comparing designs
     on the same realisation). Memory grows with N only (metrics accumulate as the run goes), unless
-    ``trace`` asks for the full time series (n_steps x N per column)."""
+    ``trace`` asks for the full time series (n_steps x N per column).
+
+    ``seeds`` (N whole numbers >= 0): member i draws its gain error and noise from its own generator
+    seeded ``seeds[i]``, so member i equals ``simulate(base.with_overrides({..., "run.seed":
+    seeds[i]}))`` to the last bit (what ``forcetrack sweep`` uses); without it (None) the batch draws
+    from one generator seeded ``run.seed`` and member i's noise is not that of a run alone."""
     if base.robot.plant != "axis":
         raise ScenarioError(f"batch error: robot.plant = {base.robot.plant!r}: batches run on the 'axis' "
                             "plant; run arm scenarios one at a time with simulate()")
@@ -148,11 +159,20 @@ def simulate_batch(base: Scenario, overrides: Mapping[str, Sequence[Any]] | None
     n = sizes.pop() if sizes else (members or 1)
     if members is not None and members != n:
         raise ScenarioError(f"batch error: members = {members} but the overrides have {n} values each")
+    seed_arr = None
+    if seeds is not None:
+        seed_arr = np.asarray(seeds)
+        if seed_arr.shape != (n,) or seed_arr.dtype.kind not in "iu" or np.any(seed_arr < 0):
+            raise ScenarioError(f"batch error: seeds must be {n} whole numbers >= 0 (one per member), "
+                                f"got shape {seed_arr.shape} of {seed_arr.dtype}")
+        if common_noise:
+            raise ScenarioError("batch error: seeds (one generator per member) and common_noise (one draw "
+                                "for all): give one")
     if log is not None and n != 1:
         raise ScenarioError("batch error: a run log is written for a single scenario only")
     t0 = time.perf_counter()
-    metrics, tr, stop, verdicts, t_end = _execute(base, ov, (n,), trace, log, progress, common_noise)
-    res = BatchResult(base, ov, metrics, tr, time.perf_counter() - t0, n, verdicts, t_end)
+    metrics, tr, stop, verdicts, t_end = _execute(base, ov, (n,), trace, log, progress, common_noise, seed_arr)
+    res = BatchResult(base, ov, metrics, tr, time.perf_counter() - t0, n, verdicts, t_end, seed_arr)
     if stop is not None:
         res.safety = stop
         raise SafetyStop(f"safety stop at t = {stop['t']:.3f} s: {stop['reason']}", partial=res)
@@ -187,9 +207,9 @@ def _profile(kind: str, s: dict[str, Any], samples: Any, told: bool) -> Profile:
 
 
 def make_plant(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...],
-               common_noise: bool = False) -> AxisPlant:
+               common_noise: bool = False, member_seeds: np.ndarray | None = None) -> AxisPlant:
     """The plant of a scenario (``robot.plant``), with batch overrides applied; ``common_noise``: one
-    noise draw for the whole batch."""
+    noise draw for the whole batch; ``member_seeds``: one generator per member (``AxisPlant``)."""
     s, e, r, z = (_values(base, ov, sec) for sec in ("surface", "environment", "robot", "sensor"))
     samples = read_samples(base.samples_path()) if "samples" in (s["profile"], s["reference_profile"]) else None
     return AxisPlant(base.run.Ts, _profile(s["profile"], s, samples, False), s["feed"], e["contact"],
@@ -197,7 +217,7 @@ def make_plant(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, .
                      r["start_gap"], Sensor(z["noise_std"], z["bias"], z["resolution"],
                                             z["vibration_amplitude"], z["vibration_frequency"], z["accuracy"]),
                      base.run.seed, shape, e["K_e_profile"], e["K_e_variation"], e["K_e_period"],
-                     base.run.duration, common_noise)
+                     base.run.duration, common_noise, member_seeds)
 
 
 def told_profile(base: Scenario, ov: Mapping[str, np.ndarray] | None = None) -> Profile:
@@ -234,8 +254,8 @@ class _TraceSink:
 def _execute(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...],
              want_trace: bool, log_path: str | Path | None,
              progress: Callable[[float], None] | None,
-             common_noise: bool = False) -> tuple[dict[str, np.ndarray], Trace | None, dict[str, Any] | None,
-                                                  dict[str, Any] | None, float]:
+             common_noise: bool = False, member_seeds: np.ndarray | None = None,
+             ) -> tuple[dict[str, np.ndarray], Trace | None, dict[str, Any] | None, dict[str, Any] | None, float]:
     """The axis batch on the runtime loop (``runtime.loop.run_task``), on the sim clock, under the
     axis supervisor (``safety.batch``): the metrics, the trace (up to the end), the stop of the
     whole batch if one ended it, the supervisor's verdicts per member and the end time (s)."""
@@ -244,7 +264,7 @@ def _execute(base: Scenario, ov: Mapping[str, np.ndarray], shape: tuple[int, ...
     Ts = base.run.Ts
     c = _values(base, ov, "controller")
     law = get_law(c["law"])
-    plant = make_plant(base, ov, shape, common_noise)
+    plant = make_plant(base, ov, shape, common_noise, member_seeds)
     task = axis_task(base, ov, plant)
     z = _values(base, ov, "sensor")
     limits = safety_limits(base, values={"controller": c, "sensor": z, "safety": _values(base, ov, "safety")})

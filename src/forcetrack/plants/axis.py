@@ -46,6 +46,10 @@ class AxisPlant:
     #: common random numbers: every member of a batch gets the same noise draw and gain error
     #: (compares designs on one realisation); False: each member its own
     common_noise: bool = False
+    #: one seed per member (an int array of ``shape``), or None: member i then draws its gain error and
+    #: noise from its own generator ``default_rng(member_seeds[i])``, the numbers a run alone with
+    #: ``run.seed = member_seeds[i]`` draws (:class:`MemberStreams`); None: one generator for the batch
+    member_seeds: Any = None
 
     def stiffness(self, t: float) -> Any:
         """K_e at time t (s): constant, K_e + dK sin(2 pi t / period), or K_e + dK in the middle third."""
@@ -61,7 +65,8 @@ class AxisPlant:
 
     def reset(self) -> Observation:
         self._k = 0
-        self._rng = np.random.default_rng(self.seed)
+        self._rng = (np.random.default_rng(self.seed) if self.member_seeds is None
+                     else MemberStreams(self.member_seeds, self.shape, self.sensor.accuracy))
         self._sensor = self.sensor.with_gain_error(self._rng, () if self.common_noise else self.shape)
         X_e, Xdot_e, _ = self.surface.along_path(0.0, self.feed)
         self.X_a = np.broadcast_to(X_e - self.start_gap, self.shape).astype(float)
@@ -87,6 +92,53 @@ class AxisPlant:
         F_true = contact_force(self.contact, delta, delta_dot, self.stiffness(t), self.B_e, self.exponent)
         F = self._sensor.read(F_true, t, self._rng, () if self.common_noise else None)
         return Observation(t, self.X_a, F, F_true, X_e)
+
+
+class MemberStreams:
+    """The draws of a batch whose member i has its own generator ``default_rng(seeds[i])``: what
+    ``Sensor`` asks of a generator (``uniform`` once for the gain error, ``standard_normal`` of the
+    batch's shape once per reading), element i from member i's generator, in the order a run alone
+    with that seed draws them. A member without a gain error (accuracy 0) draws none, as a run alone
+    does not. The normal draws are taken ``block`` at a time per member (the same stream as one at a
+    time): memory block x members floats. The generators are made at the first draw (none for a
+    batch without noise or gain error)."""
+
+    def __init__(self, seeds: Any, shape: tuple[int, ...], accuracy: Any, block: int = 256) -> None:
+        seeds = np.asarray(seeds)
+        if seeds.shape != tuple(shape) or seeds.dtype.kind not in "iu" or np.any(seeds < 0):
+            raise ValueError(f"member_seeds must be whole numbers >= 0 of the batch's shape {tuple(shape)}")
+        self.shape = tuple(shape)
+        self._seeds = seeds.ravel().tolist()
+        self._gens: list[np.random.Generator] | None = None
+        self._gain = np.broadcast_to(np.asarray(accuracy) != 0, self.shape).ravel()
+        self._block = int(block)
+        self._buf = np.empty((0, len(self._seeds)))
+        self._j = 0
+
+    @property
+    def gens(self) -> list[np.random.Generator]:
+        if self._gens is None:
+            self._gens = [np.random.default_rng(s) for s in self._seeds]
+        return self._gens
+
+    def uniform(self, low: float, high: float, size: tuple[int, ...]) -> np.ndarray:
+        """The gain error's draw: one uniform per member that has a gain error, 0 for the others."""
+        out = np.zeros(len(self._seeds))
+        gens = self.gens
+        for i in np.flatnonzero(self._gain):
+            out[i] = gens[i].uniform(low, high)
+        return out.reshape(size)
+
+    def standard_normal(self, size: tuple[int, ...] | None = None) -> np.ndarray:
+        """One standard normal per member (size: the batch's shape)."""
+        if size is None or tuple(np.atleast_1d(size)) != self.shape:
+            raise ValueError(f"MemberStreams draws the batch's shape {self.shape}, not {size}")
+        if self._j == self._buf.shape[0]:
+            self._buf = np.stack([g.standard_normal(self._block) for g in self.gens], axis=1)
+            self._j = 0
+        z = self._buf[self._j]
+        self._j += 1
+        return z.reshape(self.shape)
 
 
 def servo_alpha(servo_lag: Any, Ts: float) -> Any:

@@ -73,6 +73,9 @@ class LiveView:
         self.published = 0
         #: the 3D view's state: "" (none asked), "on", or why not (one line)
         self.scene_note = ""
+        #: called with the view at the run's first row (the CLI says where it serves then, so that
+        #: a run refused before it starts says nothing of a server)
+        self.on_first_row: Any = None
         self._due = 0.0
         self._layout: list[tuple[str, int, int]] | None = None  # column, offset, width
         self._shm: shared_memory.SharedMemory | None = None
@@ -131,6 +134,8 @@ class LiveView:
         if self._layout is None:
             self._layout = self._make_layout(row)
             self._conn.send(("layout", self._layout))
+            if self.on_first_row is not None:  # (once, in the settle phase)
+                self.on_first_row(self)
         buf[0] += 1.0  # odd: being written
         for c, i, n in self._layout:
             if n == 1:

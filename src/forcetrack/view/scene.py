@@ -98,7 +98,6 @@ class ArmScene:
         names[0] = WORLD
         self.frame_names = names
         self.parent = [int(p) for p in model.body_parentid]
-        self._par = np.asarray(self.parent[1:], dtype=int)  # the parent of each body after the world
         self.tcp_body = int(model.site_bodyid[self.tcp_site])
         self.tcp_pos = np.array(model.site_pos[self.tcp_site], dtype=float)
         self.tcp_quat = np.array(model.site_quat[self.tcp_site], dtype=float)
@@ -163,16 +162,24 @@ class ArmScene:
         m, d = self.model, self.data
         d.qpos[self.qpos_adr] = np.asarray(q, dtype=float)
         self._mj.mj_kinematics(m, d)
-        par = self._par
-        inv = d.xquat[par] * _CONJ  # each parent's inverse rotation (unit quaternions, w x y z)
-        rel_q = _quat_mul(inv, d.xquat[1:])
-        rel_p = _rotate(inv, d.xpos[1:] - d.xpos[par])
+        xq, xp = d.xquat.tolist(), d.xpos.tolist()
         stamp = _stamp(t)
         names = self.frame_names
-        out = [fm.FrameTransform(timestamp=stamp, parent_frame_id=names[p], child_frame_id=names[i],
-                                 translation=fm.Vector3(x=v[0], y=v[1], z=v[2]),
-                                 rotation=fm.Quaternion(x=r[1], y=r[2], z=r[3], w=r[0]))
-               for i, p, v, r in zip(range(1, m.nbody), par.tolist(), rel_p.tolist(), rel_q.tolist())]
+        V, Q, FT = fm.Vector3, fm.Quaternion, fm.FrameTransform
+        out = []
+        for i in range(1, m.nbody):  # on floats: for ten bodies, numpy's calls cost more than this
+            p = self.parent[i]
+            (w, x, y, z), (bw, bx, by, bz) = xq[p], xq[i]
+            x, y, z = -x, -y, -z  # the parent's inverse rotation
+            rw, rx = w * bw - x * bx - y * by - z * bz, w * bx + x * bw + y * bz - z * by
+            ry, rz = w * by - x * bz + y * bw + z * bx, w * bz + x * by - y * bx + z * bw
+            dx, dy, dz = xp[i][0] - xp[p][0], xp[i][1] - xp[p][1], xp[i][2] - xp[p][2]
+            cx, cy, cz = y * dz - z * dy, z * dx - x * dz, x * dy - y * dx  # the offset rotated: v + 2 (w c + u x c)
+            vx = dx + 2.0 * (w * cx + y * cz - z * cy)
+            vy = dy + 2.0 * (w * cy + z * cx - x * cz)
+            vz = dz + 2.0 * (w * cz + x * cy - y * cx)
+            out.append(FT(timestamp=stamp, parent_frame_id=names[p], child_frame_id=names[i],
+                          translation=V(x=vx, y=vy, z=vz), rotation=Q(x=rx, y=ry, z=rz, w=rw)))
         tp = self.tcp_pos
         out.append(fm.FrameTransform(timestamp=stamp, parent_frame_id=names[self.tcp_body],
                                      child_frame_id=TCP, translation=fm.Vector3(x=float(tp[0]), y=float(tp[1]),
@@ -230,24 +237,6 @@ class ArmScene:
                 ents.append(_surface_entity(self.told, "told surface",
                                             fm.Color(r=0.2, g=0.5, b=0.9, a=0.35), stamp))
         return fm.SceneUpdate(entities=ents)
-
-
-_CONJ = np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton products a b of (n, 4) quaternions (w, x, y, z)."""
-    aw, ax, ay, az = a.T
-    bw, bx, by, bz = b.T
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=1)
-
-
-def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(n, 3) vectors v rotated by (n, 4) unit quaternions q (w, x, y, z)."""
-    u, w = q[:, 1:], q[:, :1]
-    c = np.cross(u, v)
-    return v + 2.0 * (w * c + np.cross(u, c))
 
 
 def force_of(row: Mapping[str, Any]) -> float:
