@@ -689,7 +689,7 @@ def test_fuzz_100k_at_each_end_then_both_still_work():
     assert c["packets_received"] == sent_c + srv.stats()["states_sent"]
     assert c["packets_accepted"] == srv.stats()["states_sent"]
     assert s["watchdog_trips"] == 0 and s["clients"] == 1
-    assert elapsed < 30.0, f"the fuzz took {elapsed:.1f} s"
+    assert elapsed < 90.0, f"the fuzz took {elapsed:.1f} s"  # a guard on a stuck link (about 12 s on a quiet machine)
 
 
 def test_restart_per_client_starts_each_client_fresh_and_still():

@@ -127,7 +127,8 @@ def test_the_server_killed_mid_run_stops_the_client_within_50_ms(tmp_path):
 def test_the_cli_client_exits_3_when_the_server_dies(tmp_path):
     srv = Server()
     proc = subprocess.Popen([sys.executable, "-m", "forcetrack", "run", "paper-ur5e-curved", "--set", "path.kind=horizontal",
-                             "--set", "run.duration=10.0", "--robot", srv.url, "--out", str(tmp_path)],
+                             "--set", "run.duration=10.0", "--robot", srv.url, "--out", str(tmp_path),
+                             "--no-live"],  # (the live view's process would delay the start the sleep counts on)
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(2.0)
     srv.proc.kill()
@@ -141,7 +142,8 @@ def test_the_cli_client_exits_3_when_the_server_dies(tmp_path):
 def test_the_client_killed_leaves_the_arm_held_still(tmp_path):
     srv = Server("--keep")  # the arm stays as the killed client left it
     proc = subprocess.Popen([sys.executable, "-m", "forcetrack", "run", "paper-ur5e-curved", "--set", "path.kind=horizontal",
-                             "--set", "run.duration=10.0", "--robot", srv.url, "--out", str(tmp_path)],
+                             "--set", "run.duration=10.0", "--robot", srv.url, "--out", str(tmp_path),
+                             "--no-live"],  # (the live view's process would delay the start the sleep counts on)
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     time.sleep(2.5)  # in contact, on the path
     os.kill(proc.pid, signal.SIGKILL)

@@ -85,8 +85,7 @@ def simulate_arm(sc: Any, *, trace: bool = False, log: str | Path | None = None,
         if Path(log).suffix.lower() == ".mcap":  # the 3D view (Foxglove's well-known messages)
             scene, why = arm_scene(sc, task, robot)
             if scene is not None:
-                # a real-time run: the 3D messages made when it ends, not on the GIL the loop needs
-                scene.defer = clock == "wall" or bool(getattr(robot, "paced", False))
+                scene.static_scene(0.0)  # the part's mesh (~10 ms) built here, not on the writer's thread
                 options["extra"] = scene
             else:
                 meta["view"] = why

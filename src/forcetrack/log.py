@@ -168,8 +168,7 @@ class McapLog:
     at ``append``), numbers at repr precision (exact round trip; NaN as null, +-inf as +-1e999).
     ``extra``: an object whose ``messages(row)`` gives (topic, message) pairs of Foxglove's
     well-known messages (``foxglove.messages``, protobuf) to write beside the row, on the writer
-    thread, e.g. :class:`forcetrack.view.scene.ArmScene` (the 3D view); if it has ``finish()``,
-    the (topic, message, t in s) it returns are written at :meth:`close`.
+    thread, e.g. :class:`forcetrack.view.scene.ArmScene` (the 3D view).
     A chunk (zstd) is written and flushed to the OS every ``flush_every`` rows or when the oldest
     row waiting is ``flush_seconds`` old. With ``background`` (default) a writer thread encodes and
     writes, fed by a queue of at most ``max_queue`` rows: ``append`` copies the row (a shallow
@@ -298,10 +297,6 @@ class McapLog:
         try:
             if self._channel is None and self._error is None:
                 self._register([0] * len(self.columns) if self._kinds is None else self._kinds)
-            finish = getattr(self.extra, "finish", None)
-            if finish is not None and self._error is None:  # the extra's deferred messages
-                for topic, msg, t in finish():
-                    self._write_extra(topic, msg, round(t * 1e9), time.time_ns())
             self._writer.finish()
         finally:
             self._fh.close()

@@ -71,7 +71,8 @@ class LiveView:
         self.port: int | None = None
         #: rows the publisher published (known after close)
         self.published = 0
-        #: the 3D view's state: "" (none asked), "on", or why not (one line)
+        #: the 3D view's state: "" (none asked), "pending" (asked; known after close), "on", or why
+        #: not (one line)
         self.scene_note = ""
         #: called with the view at the run's first row (the CLI says where it serves then, so that
         #: a run refused before it starts says nothing of a server)
@@ -86,10 +87,6 @@ class LiveView:
     @property
     def url(self) -> str:
         return f"ws://{self.host}:{self.port}"
-
-    @property
-    def has_scene(self) -> bool:
-        return self.scene_note == "on"
 
     def start(self) -> "LiveView":
         """Start the publisher process and its server; returns when it listens."""
@@ -112,14 +109,13 @@ class LiveView:
         return self
 
     def set_scenario(self, sc: Any) -> None:
-        """Add the 3D view of an arm scenario (the publisher builds the arm's model and the part the
-        scenario names, and poses it from each row's joints). Call it before the run's first row;
-        :attr:`scene_note` says whether it could."""
+        """Add the 3D view of an arm scenario: the publisher builds the arm's model and the part the
+        scenario names (a fraction of a second, while the run starts: this does not wait) and poses
+        it from each row's joints. After :meth:`close`, :attr:`scene_note` says whether it could."""
         if self._conn is None:
             raise ForcetrackError("live view: start() it first")
         self._conn.send(("scene", sc))
-        reply = self._reply(START_TIMEOUT)
-        self.scene_note = "on" if reply[0] == "scene" else str(reply[1])
+        self.scene_note = "pending"
 
     # -- the loop's thread --------------------------------------------------------------------
     def append(self, row: Mapping[str, Any]) -> None:
@@ -162,10 +158,15 @@ class LiveView:
         if conn is not None:
             try:
                 conn.send(("close", None))
-                if conn.poll(10.0):
+                while conn.poll(10.0):
                     msg = conn.recv()
-                    if msg[0] == "closed":
+                    if msg[0] == "scene":
+                        self.scene_note = "on"
+                    elif msg[0] == "no scene":
+                        self.scene_note = str(msg[1])
+                    elif msg[0] == "closed":
                         self.published = int(msg[1])
+                        break
             except (OSError, EOFError):
                 pass
         if self._proc is not None:

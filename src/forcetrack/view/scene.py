@@ -19,8 +19,8 @@ one the controller is told); it turns a log row (``io.results.ARM_COLUMNS``: ``t
 
 Rates: the state topic carries every period; transforms and the force arrow are written at
 ``rate`` Hz (default :data:`SCENE_RATE`) of simulated time, which Foxglove interpolates between.
-A real-time run's log makes them when the run ends (:attr:`ArmScene.defer`): building them costs
-~0.3 ms of Python each, which on the log's writer thread would take the GIL from the loop.
+They are built on the log's writer thread (about 0.1 ms of Python a message, the GIL's for that
+long; the part's mesh, ~10 ms, before the run).
 """
 
 from __future__ import annotations
@@ -90,10 +90,6 @@ class ArmScene:
         self.period = 1.0 / float(rate)
         self._next = -math.inf
         self._static: Any = None
-        #: keep the rows due and make their messages at the end (:meth:`finish`): a real-time run's
-        #: log, whose writer thread must not take the GIL from the loop for the kinematics
-        self.defer = False
-        self._kept: list[dict[str, Any]] = []
         names = [model.body(i).name or f"body{i}" for i in range(model.nbody)]
         names[0] = WORLD
         self.frame_names = names
@@ -130,25 +126,11 @@ class ArmScene:
 
     def messages(self, row: Mapping[str, Any]) -> list[tuple[str, Any]]:
         """(topic, message) for one row: the static scene before the first row's transforms, then
-        the transforms and the force arrow at ``rate``. With :attr:`defer` the rows due are kept
-        (their time, joints and forces) and the messages made by :meth:`finish`."""
+        the transforms and the force arrow at ``rate`` (about 0.1 ms of Python a row due)."""
         t = float(np.ravel(row["t"])[0])
         first = self._next == -math.inf
         if not self.due(t):
             return []
-        if self.defer:
-            self._kept.append({"t": t, "q": list(row["q"]), "F_true": row.get("F_true", math.nan),
-                               "F": row.get("F", math.nan), "F_d": row.get("F_d", math.nan), "first": first})
-            return []
-        return self._row_messages(row, t, first)
-
-    def finish(self) -> list[tuple[str, Any, float]]:
-        """(topic, message, t in s) of the rows :meth:`messages` kept with :attr:`defer`, in order;
-        [] without it."""
-        kept, self._kept = self._kept, []
-        return [(topic, msg, k["t"]) for k in kept for topic, msg in self._row_messages(k, k["t"], k["first"])]
-
-    def _row_messages(self, row: Mapping[str, Any], t: float, first: bool) -> list[tuple[str, Any]]:
         out: list[tuple[str, Any]] = []
         if first:
             out.append((TOPIC_SCENE, self.static_scene(t)))
