@@ -23,7 +23,6 @@ Curves of more than :data:`MAX_POINTS` samples are drawn as their min/max envelo
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +32,7 @@ import numpy as np
 
 from .errors import ForcetrackError
 from .pages import Page, envelope, html_path, layout
+from .scenario import toml_value
 
 __all__ = ["write_report", "build_report", "read_run_log", "RunLog", "toml_text", "log_force_figures",
            "MAX_POINTS"]
@@ -308,18 +308,6 @@ def log_force_figures(log: RunLog) -> tuple[str, list[tuple[str, float | None, s
     return where, rows
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else ("inf" if v == math.inf else "-inf" if v == -math.inf else repr(v))
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return str(v)
-
-
 def toml_text(d: Mapping[str, Any], prefix: str = "") -> str:
     """A nested dict (a scenario) as TOML: keys, then one [table] per nested dict. A None (unset)
     key is shown as a comment."""
@@ -327,7 +315,7 @@ def toml_text(d: Mapping[str, Any], prefix: str = "") -> str:
     for k, v in d.items():
         if isinstance(v, Mapping):
             continue
-        lines.append(f"# {k}: not set" if v is None else f"{k} = {_toml_value(v)}")
+        lines.append(f"# {k}: not set" if v is None else f"{k} = {toml_value(v)}")
     for k, v in d.items():
         if isinstance(v, Mapping):
             lines += ["", f"[{prefix}{k}]", toml_text(v, f"{prefix}{k}.")]

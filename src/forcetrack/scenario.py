@@ -20,6 +20,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 from .errors import ScenarioError
 
 __all__ = [
+    "toml_value",
+    "simulate_command",
     "Scenario",
     "ControllerConfig",
     "EnvironmentConfig",
@@ -561,3 +563,32 @@ def schema_rows() -> list[tuple[str, str, str, str, str]]:
             rows.append((f"{section}.{key}", dtxt, unit, _allowed_text(info), info.description or ""))
     return rows
 
+
+def toml_value(v: Any) -> str:
+    """A value as TOML, as ``--set KEY=VALUE`` reads it back: booleans, whole numbers, floats at
+    repr precision (nan, inf, -inf), strings, lists."""
+    import json
+    import math
+
+    import numpy as np
+
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        return repr(f) if math.isfinite(f) else str(f)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    return str(v)
+
+
+def simulate_command(source: str, sets: "list[str] | tuple[str, ...]") -> str:
+    """The ``forcetrack simulate SOURCE --set KEY=VALUE ...`` command line (shell-quoted) that runs a
+    scenario with these overrides on its own."""
+    import shlex
+
+    return " ".join(["forcetrack simulate", shlex.quote(source), *(f"--set {shlex.quote(x)}" for x in sets)])

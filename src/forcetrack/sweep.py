@@ -43,7 +43,7 @@ import numpy as np
 
 from .analysis.metrics import METRIC_KEYS
 from .errors import ForcetrackError, SafetyStop, ScenarioError
-from .scenario import Scenario, _SECTIONS, scenario_from_dict
+from .scenario import Scenario, _SECTIONS, scenario_from_dict, simulate_command, toml_value
 
 __all__ = ["GridAxis", "SweepPlan", "SweepSummary", "parse_grid", "plan_sweep", "run_sweep", "member_seed",
            "AXIS_METRICS", "ARM_METRICS", "SAFETY_COLUMNS", "MAX_MEMBERS", "DEFAULT_CHUNK", "RAY_HINT"]
@@ -260,23 +260,8 @@ class SweepPlan:
 
     def reproduce(self, row: Mapping[str, Any]) -> str:
         """The ``forcetrack simulate`` command that runs one row on its own."""
-        sets = list(self.sets) + [f"{k}={_toml(row[k])}" for k in dict.fromkeys([*self.keys, "run.seed"])]
-        return "forcetrack simulate " + " ".join([_shell(self.source)] + [f"--set {_shell(s)}" for s in sets])
-
-
-def _toml(v: Any) -> str:
-    if isinstance(v, (bool, np.bool_)):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    f = float(v)
-    return repr(f) if math.isfinite(f) else str(f)
-
-
-def _shell(s: str) -> str:
-    import shlex
-
-    return shlex.quote(s)
+        return simulate_command(self.source, [*self.sets, *(f"{k}={toml_value(row[k])}"
+                                                            for k in dict.fromkeys([*self.keys, "run.seed"]))])
 
 
 def plan_sweep(scenario: Scenario, grids: Sequence[str], *, random: int | None = None, seed: int | None = None,
@@ -661,9 +646,8 @@ def _check_resume(out: Path, plan: SweepPlan, arguments: Mapping[str, Any]) -> N
            "seed_how": ("run.seed = the varied run.seed" if "run.seed" in plan.keys else
                         f"run.seed = {plan.scenario.run.seed} for every member (--common-noise)" if plan.common_noise
                         else f"run.seed = 2**32 * {plan.seed} + member"),
-           "reproduce": " ".join(["forcetrack simulate", _shell(plan.source),
-                                  *(f"--set {_shell(x)}" for x in plan.sets),
-                                  *(f"--set {k}=VALUE" for k in dict.fromkeys([*plan.keys, "run.seed"]))])}
+           "reproduce": simulate_command(plan.source, [*plan.sets, *(f"{k}=VALUE" for k in
+                                                                    dict.fromkeys([*plan.keys, "run.seed"]))])}
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     os.replace(tmp, path)

@@ -46,7 +46,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from .errors import ForcetrackError, SafetyStop
-from .scenario import Scenario
+from .scenario import Scenario, simulate_command
 
 __all__ = ["KeyRange", "Trial", "TuneResult", "tune", "parse_keys", "parse_range", "default_range",
            "plot_tune", "write_tune_page", "summary_lines", "DEFAULT_TRIALS", "DEFAULT_MIN_PHASE_MARGIN",
@@ -630,10 +630,9 @@ def summary_lines(r: TuneResult, sources: Sequence[str] | None = None, sets: Seq
             if u <= EDGE or u >= 1.0 - EDGE:
                 lines.append(f"note: the best {k.key} = {r.best.values[k.key]:g} is at the {'low' if u <= EDGE else 'high'} "
                              f"end of its range [{k.lo:g}, {k.hi:g}] {k.unit}: widen --range {k.key}=LO:HI to look further")
-        given = "".join(f" --set {x}" for x in sets)
-        best = "".join(f" --set {k}={v:.{SIGNIFICANT}g}" for k, v in r.best.values.items())
+        best = [f"{k}={v:.{SIGNIFICANT}g}" for k, v in r.best.values.items()]
         for src in (sources or r.scenarios):
-            lines.append(f"reproduce: forcetrack simulate {src}{given}{best}")
+            lines.append(f"reproduce: {simulate_command(src, [*sets, *best])}")
     return lines
 
 
