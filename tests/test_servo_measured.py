@@ -6,7 +6,10 @@ from __future__ import annotations
 import pytest
 
 import forcetrack as ft
-from forcetrack.analysis.servo import arm_stability_report, servo_step_response
+import numpy as np
+
+from forcetrack.analysis import servo as servo_mod
+from forcetrack.analysis.servo import arm_stability_report, measured_servo, servo_step_response
 
 UR = {"robot.servo_model": "ur", "robot.lookahead_time": 0.03, "robot.servo_gain": 2000.0}
 
@@ -56,3 +59,26 @@ def test_the_cli_analyses_an_arm_with_its_measured_servo(capsys):
     assert main(["stability", "paper-ur5e-complex"]) == 0
     out = capsys.readouterr().out
     assert "servo_measured" in out and "measured by a 1 mm step" in out
+
+
+def test_the_step_test_reads_neither_the_law_the_sensor_nor_the_seed(monkeypatch):
+    """measured_servo keeps one step test for scenarios that differ in the law, the supervisor,
+    the sensor and the seed only: the step test must then be the same to the bit (a new key it
+    reads would break this), and a change of the arm or the servo must measure again."""
+    base = ft.load_scenario("paper-ur5e-curved")
+    a = servo_step_response(base, duration=0.6)
+    b = servo_step_response(base.with_overrides({
+        "run.seed": 987654321, "controller.B_r": 300.0, "controller.K_r": 3.0, "controller.F_d": 15.0,
+        "controller.law": "admittance", "sensor.noise_std": 0.8, "sensor.bias": 0.3,
+        "sensor.resolution": 0.05, "safety.force_max": 60.0}), duration=0.6)
+    assert np.array_equal(a.y, b.y) and (a.sag, a.touched, a.gain) == (b.sag, b.touched, b.gain)
+    assert a.touched == 0.0  # free air: the model's contact force, not the noisy reading
+    calls = []
+    real = servo_mod.servo_step_response
+    monkeypatch.setattr(servo_mod, "servo_step_response", lambda sc, **kw: calls.append(1) or real(sc, **kw))
+    monkeypatch.setattr(servo_mod, "_SERVO_CACHE", {})
+    first = measured_servo(base)
+    again = measured_servo(base.with_overrides({"run.seed": 5, "controller.B_r": 450.0, "sensor.noise_std": 0.2}))
+    assert len(calls) == 1 and again is first
+    other = measured_servo(base.with_overrides({"robot.lookahead_time": 0.05}))
+    assert len(calls) == 2 and other[0].t63 != first[0].t63

@@ -150,9 +150,30 @@ def test_bad_input_is_one_line_exit_2(args, says, tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
-def test_arm_scenarios_and_laws_without_analysis_are_refused(tmp_path, capsys):
-    assert main(["tune", "paper-ur5e-curved"]) == 2
-    assert "tune evaluates candidates in 1-D axis batches" in capsys.readouterr().err
+def test_an_arm_scenario_is_tuned_with_its_measured_servo(tmp_path, capsys):
+    """On the arm each candidate is a MuJoCo run (the same seed for all) and its margins are the
+    check before moving's: the loop with the servo its step test measures. The best reruns to the
+    same error with forcetrack simulate, and its margins are arm_stability_report's."""
+    from forcetrack.analysis.servo import arm_stability_report
+
+    js = tmp_path / "tune.json"
+    code = main(["tune", "paper-ur5e-curved", "--set", "run.duration=1.5", "--keys", "controller.B_r",
+                 "--range", "controller.B_r=100:2000", "--min-phase-margin", "30", "--trials", "4",
+                 "--json", str(js), "--out", str(tmp_path / "o")])
+    assert code == 0, capsys.readouterr().err
+    doc = json.loads(js.read_text())
+    best = doc["best"]
+    B = best["values"]["controller.B_r"]
+    sc = ft.load_scenario("paper-ur5e-curved", {"run.duration": 1.5, "controller.B_r": B})
+    assert ft.simulate(sc).metrics["force_error_rms"] == best["force_error_rms"]
+    rep = arm_stability_report(sc)
+    assert rep["phase_margin_deg"] == pytest.approx(best["phase_margin_deg"], rel=1e-9)
+    assert rep["phase_margin_deg"] >= 30.0 and rep["gain_margin_db"] >= 6.0
+    low = [t for t in doc["trials"] if t["phase_margin_deg"] is not None and t["phase_margin_deg"] < 30.0]
+    assert low and all(not t["feasible"] and "phase margin" in t["why"] for t in low)
+
+
+def test_laws_without_analysis_are_refused(tmp_path, capsys):
     csv = tmp_path / "surface.csv"
     csv.write_text("0,0\n0.5,0.001\n1,0\n")
     code = main(["tune", "paper-curved-case2", "--set", "controller.law=lee-buss", "--set", "surface.profile=samples",

@@ -524,6 +524,11 @@ def test_allow_list_drops_other_peers():
         cl = UdpBackend(srv.url, bind=("127.0.0.2", 0), connect_timeout=0.2)
         with pytest.raises(BackendError, match="no state"):
             cl.start()
+        # the server's thread may read the queued HELLOs after start() gave up (a loaded machine)
+        deadline = time.monotonic() + 2.0
+        while srv.stats()["packets_dropped"]["peer"] < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        cl.close()
         assert srv.stats()["packets_dropped"]["peer"] >= 2 and srv.stats()["clients"] == 0
     with serving(allow=("127.0.0.0/8",), watchdog_periods=CALM) as (srv, _):
         cl = UdpBackend(srv.url, bind=("127.0.0.2", 0), watchdog_periods=CALM)

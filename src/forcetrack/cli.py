@@ -506,8 +506,8 @@ class _NoFeasible(click.ClickException):
 def tune_command(scenarios: Sequence[str], keys: str, ranges: Sequence[str], objective: str, min_pm: float,
                  min_gm: float, trials: int, seed: int, sets: Sequence[str], json_path: str | None,
                  out_dir: str) -> None:
-    """The gains that minimise the force error over the axis SCENARIOs (TOML files or built-in
-    names) with every loop stable at the minimum margins (docs/tune.md). Prints the best gains, their
+    """The gains that minimise the force error over the SCENARIOs (TOML files or built-in names; on
+    the axis or an arm) with every loop stable at the minimum margins (docs/tune.md). Prints the best gains, their
     error and margins; writes OUT/tune.png and OUT/tune.html (error against margins, every trial).
     Exit code 1 when no trial meets the margins."""
     from . import tuning as T

@@ -1,7 +1,7 @@
 """Gain tuning under stability margins: ``forcetrack tune`` (docs/tune.md).
 
 The problem: over numeric ``[controller]`` keys (gains), each in a range, minimise the steady RMS
-force error (``force_error_rms``, N) over a set of 1-D axis scenarios, its mean (``objective =
+force error (``force_error_rms``, N) over a set of scenarios (1-D axis or arm), its mean (``objective =
 "mean"``, default) or its worst (``"max"``) over the set, subject to every scenario's sampled loop
 being stable with a phase margin >= ``min_phase_margin`` (deg) and a gain margin >=
 ``min_gain_margin_db`` (dB), as ``analysis.stability.loop_analysis`` (the analysis
@@ -17,10 +17,13 @@ The search, within a budget of ``trials`` candidates in all:
    (in the coordinates the ranges are sampled in: log for a range with LO > 0, else linear), moved
    inside the ranges where it would leave them; the other half of the budget.
 
-Each round runs one batch per scenario (``run.simulate_batch``, every candidate at once, all on the
-same noise realisation: ``common_noise``, the scenario's ``run.seed``), and the loop analysis per
-candidate and scenario (``loop_analysis(..., search=False)``: the verdict and the margins, without
-the K_e / B_r scans). Candidate values are rounded to 6 significant digits before they run, so the
+Each round runs one batch per axis scenario (``run.simulate_batch``, every candidate at once, all
+on the same noise realisation: ``common_noise``, the scenario's ``run.seed``) and, on an arm
+scenario, one MuJoCo run per candidate (``run.simulate``, in this process, with the scenario's
+``run.seed``: the same noise for every candidate; its check before moving refuses an unstable
+loop, which makes the candidate infeasible), and the loop analysis per candidate and scenario
+(``loop_analysis(..., search=False)``: the verdict and the margins, without the K_e / B_r scans; on
+an arm, of the loop with the arm's servo as its step test measures it, the check's analysis). Candidate values are rounded to 6 significant digits before they run, so the
 printed values reproduce the run exactly (``forcetrack simulate SCENARIO --set KEY=VALUE``).
 
 A candidate is feasible when, on every scenario, the run was not stopped by the supervisor, its
@@ -253,10 +256,6 @@ def _check_scenarios(scenarios: Sequence[Scenario], keys: Sequence[str]) -> None
     for sc in scenarios:
         if names.count(sc.name) > 1:
             raise ForcetrackError(f"tune: scenario {sc.name!r} given twice (each scenario once, by name)")
-        if sc.robot.plant != "axis":
-            raise ForcetrackError(f"tune: scenario {sc.name!r} runs on robot.plant = {sc.robot.plant!r}: tune "
-                                  "evaluates candidates in 1-D axis batches; tune an axis scenario (robot.plant = "
-                                  "'axis') with the arm's servo_lag and delay_steps, then check the gains on the arm")
     own = law_parameters()
     for key in keys:
         name = key.split(".", 1)[1]
@@ -353,9 +352,18 @@ class TuneResult:
 
 
 def _margins_of(sc: Scenario) -> dict[str, Any]:
-    """The loop analysis's verdict and margins for one scenario (``loop_analysis``, no scans)."""
+    """The loop analysis's verdict and margins for one scenario (``loop_analysis``, no scans); on
+    an arm, of its loop with the servo as the step test measures it (``analysis.servo
+    .arm_axis_equivalent``, the check before moving's analysis; measured once per arm)."""
     from .analysis.stability import loop_analysis
 
+    if sc.robot.plant != "axis":
+        from .analysis.servo import arm_axis_equivalent
+
+        axis, info = arm_axis_equivalent(sc)
+        if axis is None:
+            return {"stable": None, "analysis": info["note"]}
+        sc = axis
     try:
         la = loop_analysis(sc, search=False)
     except ForcetrackError as exc:  # NotLinearizable and kin: no analysis, said as it is
@@ -371,6 +379,8 @@ def _errors(sc: Scenario, keys: Sequence[str], cands: Sequence[Trial]) -> list[t
     (error or None, why none)."""
     from .run import simulate_batch
 
+    if sc.robot.plant != "axis":
+        return [_arm_error(sc.with_overrides(t.values)) for t in cands]
     ov = {k: [t.values[k] for t in cands] for k in keys}
     try:
         b = simulate_batch(sc, ov, common_noise=True)
@@ -390,6 +400,24 @@ def _errors(sc: Scenario, keys: Sequence[str], cands: Sequence[Trial]) -> list[t
         else:
             out.append((float(err[i]), None))
     return out
+
+
+def _arm_error(sc: Scenario) -> tuple[float | None, str | None]:
+    """force_error_rms of one arm run (``run.simulate``: the check before moving, the supervisor;
+    the scenario's ``run.seed``, so every candidate meets the same noise): (error or None, why)."""
+    from .errors import ScenarioError
+    from .run import simulate
+
+    try:
+        res = simulate(sc)
+    except SafetyStop as exc:
+        return None, f"{sc.name}: stopped by the supervisor ({exc})"
+    except ScenarioError as exc:  # refused before moving (an unstable loop, an F_d it cannot press)
+        return None, f"{sc.name}: refused before moving ({exc})"
+    err = res.metrics.get("force_error_rms")
+    if err is None or not math.isfinite(float(err)):
+        return None, f"{sc.name}: no finite force_error_rms"
+    return float(err), None
 
 
 def _judge(t: Trial, names: Sequence[str], objective: str, min_pm: float, min_gm: float,

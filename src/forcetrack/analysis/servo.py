@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ServoStep", "servo_step_response", "arm_stability_report", "MAX_FIT_DELAY"]
+__all__ = ["ServoStep", "servo_step_response", "measured_servo", "arm_axis_equivalent", "arm_stability_report",
+           "MAX_FIT_DELAY"]
 
 #: the largest delay (periods) the fit tries: UR's servoJ model can act like 30 periods
 MAX_FIT_DELAY = 60
@@ -33,8 +34,11 @@ class ServoStep:
     alpha (X_cmd(k - d) - X_a(k)), alpha = 1 - exp(-Ts / tau): ``delay_steps`` d, ``tau`` (s),
     ``fit_rms`` (fraction of the step); ``sag`` (m): the static drop of the tool below the command
     under gravity before the step; ``step`` (m), ``Ts`` (s); ``touched`` (N): the largest change of
-    the force reading after the step from its mean before it (in free air only noise: a larger one
-    is the tool touching something, a part higher than told)."""
+    the model's true contact force after the step from its mean before it (in free air 0: a larger
+    one is the tool touching something, a part higher than told). The step runs on the simulated
+    arm, so it reads the model's contact force, not the noisy reading: nothing here depends on the
+    sensor or the run's seed, which is what lets :func:`measured_servo` keep one measurement for
+    every member of a sweep that varies only those and the law."""
 
     t: np.ndarray = field(repr=False)
     y: np.ndarray = field(repr=False)
@@ -82,19 +86,19 @@ def servo_step_response(sc: Any = None, step: float = 1e-3, hold: float = 0.3,
     plant = ArmPlant(sc)
     n0, n1 = int(round(hold / Ts)), int(round(duration / Ts))
     X = np.empty(n0 + n1)
-    F = np.empty(n0 + n1)
+    F = np.empty(n0 + n1)  # the true contact force (N)
     lift = 0.0  # an arm that sags more than half the gap is held higher by its sag, as the run's settle does
     for _ in range(SAG_TRIES):
         plant.reset()
         for k in range(n0):
             ob = plant.step(-gap - lift, 0.0)
-            X[k], F[k] = ob.X_a, ob.F
+            X[k], F[k] = ob.X_a, ob.F_true
         if X[n0 - 1] <= -0.5 * gap:
             break
         lift += X[n0 - 1] + gap
     for k in range(n0, n0 + n1):
         ob = plant.step(-gap - lift + step, 0.0)
-        X[k], F[k] = ob.X_a, ob.F
+        X[k], F[k] = ob.X_a, ob.F_true
     base = X[n0 - 1]
     F_before = F[n0 // 2:n0]  # (the second half of the hold: the arm settled)
     touched = float(np.max(np.abs(F[n0:] - np.mean(F_before)))) if np.all(np.isfinite(F)) else math.inf
@@ -119,9 +123,9 @@ def servo_step_response(sc: Any = None, step: float = 1e-3, hold: float = 0.3,
 
 
 
-#: the step test counts a force change above max(TOUCH_MIN, TOUCH_NOISE noise_std + resolution) (N)
-#: as the tool touching something: in free air the reading moves by its noise only
-TOUCH_MIN, TOUCH_NOISE = 0.5, 6.0
+#: the step test counts a change of the model's contact force above TOUCH_MIN (N) as the tool
+#: touching something (in free air it is 0; a graze below this is not a part in the way)
+TOUCH_MIN = 0.5
 
 
 def _default_arm() -> Any:
@@ -130,36 +134,66 @@ def _default_arm() -> Any:
     return load_builtin_scenario("paper-ur5e-curved")
 
 
-def arm_stability_report(sc: Any) -> dict[str, Any]:
-    """The stability of an arm scenario's loop with its servo as measured, not assumed: a 1 mm step
-    of the normal command in free air on the scenario's own arm (its servo model, its actuators,
-    its delay), fitted by a first-order lag after whole periods of delay (up to
-    :data:`MAX_FIT_DELAY`), then the 1-D loop of the scenario's law, gains and contact with that
-    servo (``stability_report`` on the equivalent axis scenario). Adds ``servo_measured``: t63 (s),
-    overshoot, the fit's delay_steps, servo_lag (s) and rms (fraction of the step)."""
-    from ..backends.ur_servo import fit_first_order_delay
-    from .stability import stability_report
+#: the sections and keys a servo step test does not read (the law, the supervisor, the sensor: the
+#: test reads the model's true force, and nothing it does draws from the run's seed);
+#: tests/test_servo_measured.py holds the step test equal to the bit when they change
+_NOT_THE_SERVO = ("controller", "safety", "sensor")
+_SERVO_CACHE: dict[str, tuple[ServoStep, int, float, float]] = {}
+_SERVO_CACHE_SIZE = 16
 
-    st = servo_step_response(sc, duration=0.6)
-    d, tau, rms, _ = fit_first_order_delay(st.y, st.Ts, MAX_FIT_DELAY)
-    free_air = max(TOUCH_MIN, TOUCH_NOISE * sc.sensor.noise_std + sc.sensor.resolution)
+
+def _servo_key(sc: Any) -> str:
+    import json
+
+    data = {k: v for k, v in sc.to_dict().items() if k not in _NOT_THE_SERVO}
+    data["run"] = {k: v for k, v in data.get("run", {}).items() if k != "seed"}
+    return json.dumps([str(sc.base_dir), data], sort_keys=True, default=str)
+
+
+def measured_servo(sc: Any) -> tuple[ServoStep, int, float, float]:
+    """The arm's servo step (:func:`servo_step_response`, 0.6 s) and its first-order-plus-delay
+    fit (``ur_servo.fit_first_order_delay``: delay_steps, tau (s), rms): measured once per
+    process for each arm, servo and part (the scenario less its law, supervisor, sensor and seed,
+    none of which the step reads), so a sweep over gains or seeds measures it once per worker, not
+    once per member. The same numbers as measuring it anew (a simulation that repeats exactly)."""
+    from ..backends.ur_servo import fit_first_order_delay
+
+    key = _servo_key(sc)
+    hit = _SERVO_CACHE.get(key)
+    if hit is None:
+        st = servo_step_response(sc, duration=0.6)
+        hit = (st, *fit_first_order_delay(st.y, st.Ts, MAX_FIT_DELAY)[:3])
+        if len(_SERVO_CACHE) >= _SERVO_CACHE_SIZE:
+            _SERVO_CACHE.pop(next(iter(_SERVO_CACHE)))
+        _SERVO_CACHE[key] = hit
+    return hit
+
+
+def arm_axis_equivalent(sc: Any) -> tuple[Any, dict[str, Any]]:
+    """(the 1-D axis scenario whose loop is this arm scenario's, or None, the servo's figures): the
+    scenario's law, gains, contact and sensor on the axis, with the arm's servo as measured by the
+    step test (:func:`measured_servo`: ``robot.delay_steps`` and ``robot.servo_lag`` from its fit)
+    and a flat surface. None where the step cannot be modelled: then the figures carry
+    ``servo_unmodelled`` (and ``touched`` where the step touched something) and a ``note`` saying
+    why. The figures: t63 (s), overshoot, gain, delay_steps, servo_lag (s), fit_rms (fraction of
+    the step), sag (m)."""
+    st, d, tau, rms = measured_servo(sc)
+    free_air = TOUCH_MIN
     if not st.touched <= free_air:  # (NaN too)
-        return {"stable": False, "servo_unmodelled": True, "touched": True, "spectral_radius": math.nan,
-                "B_r_min": None, "B_r_max": None, "servo_measured": {"t63": st.t63, "gain": st.gain, "delay_steps": d,
-                                                    "servo_lag": tau, "fit_rms": rms, "sag": st.sag,
-                                                    "touched": st.touched},
-                "note": (f"the 1 mm step of the check, in what should be free air {1e3 * sc.robot.start_gap:.3g} mm "
-                         f"above the told surface, changed the force reading by {st.touched:.3g} N (free air: "
-                         f"under {free_air:.3g} N): the tool touched something (a part higher than told?); "
-                         f"no tare in contact")}
+        return None, {"servo_unmodelled": True, "touched": True,
+                      "servo_measured": {"t63": st.t63, "gain": st.gain, "delay_steps": d, "servo_lag": tau,
+                                         "fit_rms": rms, "sag": st.sag, "touched": st.touched},
+                      "note": (f"the 1 mm step of the check, in what should be free air "
+                               f"{1e3 * sc.robot.start_gap:.3g} mm above the told surface, changed the contact "
+                               f"force by {st.touched:.3g} N (free air: under {free_air:.3g} N): the tool touched "
+                               f"something (a part higher than told?); no tare in contact")}
+    servo = {"t63": st.t63, "overshoot": st.overshoot, "gain": st.gain, "delay_steps": d,
+             "servo_lag": tau, "fit_rms": rms, "sag": st.sag}
     if not (GAIN_RANGE[0] <= st.gain <= GAIN_RANGE[1]) or rms > FIT_RMS_MAX or tau > 10.0:
-        return {"stable": False, "servo_unmodelled": True, "spectral_radius": math.nan,
-                "B_r_min": None, "B_r_max": None,
-                "servo_measured": {"t63": st.t63, "overshoot": st.overshoot, "gain": st.gain, "delay_steps": d,
-                                   "servo_lag": tau, "fit_rms": rms, "sag": st.sag},
-                "note": (f"the arm's response to a 1 mm step of the command in free air is not a lag after a "
-                         f"delay (final gain {st.gain:.3g}, fit error {100 * rms:.3g} % of the step; the arm "
-                         f"sags {1e3 * st.sag:.3g} mm): the loop cannot be analysed")}
+        return None, {"servo_unmodelled": True, "servo_measured": servo,
+                      "note": (f"the arm's response to a 1 mm step of the command in free air is not a lag after "
+                               f"a delay (final gain {st.gain:.3g}, fit error {100 * rms:.3g} % of the step; the "
+                               f"arm sags {1e3 * st.sag:.3g} mm): the loop cannot be analysed")}
     data = sc.to_dict()
     data["robot"] = {**{k: v for k, v in data["robot"].items() if k in ("start_gap",)},
                      "plant": "axis", "servo_lag": tau, "delay_steps": d}
@@ -171,9 +205,24 @@ def arm_stability_report(sc: Any) -> dict[str, Any]:
     data["run"] = {k: v for k, v in data.get("run", {}).items() if k != "physics_dt"}
     from ..scenario import scenario_from_dict
 
-    rep = stability_report(scenario_from_dict(data, base_dir=sc.base_dir))
-    rep["servo_measured"] = {"t63": st.t63, "overshoot": st.overshoot, "gain": st.gain, "delay_steps": d,
-                             "servo_lag": tau, "fit_rms": rms, "sag": st.sag}
-    rep["note"] = (f"the arm's servo measured by a 1 mm step in free air: {d} period(s) of delay + a "
-                   f"{tau * 1e3:.3g} ms lag (fit rms {100 * rms:.2g} % of the step); " + rep.get("note", ""))
+    note = (f"the arm's servo measured by a 1 mm step in free air: {d} period(s) of delay + a "
+            f"{tau * 1e3:.3g} ms lag (fit rms {100 * rms:.2g} % of the step); ")
+    return scenario_from_dict(data, base_dir=sc.base_dir), {"servo_measured": servo, "note": note}
+
+
+def arm_stability_report(sc: Any) -> dict[str, Any]:
+    """The stability of an arm scenario's loop with its servo as measured, not assumed: a 1 mm step
+    of the normal command in free air on the scenario's own arm (its servo model, its actuators,
+    its delay), fitted by a first-order lag after whole periods of delay (up to
+    :data:`MAX_FIT_DELAY`), then the 1-D loop of the scenario's law, gains and contact with that
+    servo (``stability_report`` on :func:`arm_axis_equivalent`). Adds ``servo_measured``: t63 (s),
+    overshoot, the fit's delay_steps, servo_lag (s) and rms (fraction of the step)."""
+    from .stability import stability_report
+
+    axis, info = arm_axis_equivalent(sc)
+    if axis is None:
+        return {"stable": False, "spectral_radius": math.nan, "B_r_min": None, "B_r_max": None, **info}
+    rep = stability_report(axis)
+    rep["servo_measured"] = info["servo_measured"]
+    rep["note"] = info["note"] + rep.get("note", "")
     return rep
