@@ -1,11 +1,13 @@
 """forcetrack sweep: speed and memory (issue 12, item 4). Prints its figures; not a timed test.
 
 1. The arm: the same arm sweep (for each of ``--arm-members``, that many runs of
-   ``--arm-duration`` s on the UR5e) with ``--jobs 1`` and with ``--jobs 2``, each a ``forcetrack
-   sweep`` in a fresh process, one after the other: the speed-up (target >= 1.8x on 2 cores). Every
-   process pays its start once: importing forcetrack and MuJoCo, and on its first run the stability
-   check's python-control and scipy (about 3 s a process here): ``--jobs 1`` once, ``--jobs 2`` in
-   each of its two spawned workers (at the same time), so few members cap the speed-up.
+   ``paper-ur5e-curved``, its whole path by default, or ``--arm-duration`` s) with ``--jobs 1`` and
+   with ``--jobs 2``, each a ``forcetrack sweep`` in a fresh process, one after the other: the
+   speed-up (target >= 1.8x on 2 cores). Every process pays its start once: importing forcetrack and
+   MuJoCo, and on its first run the stability check's python-control and scipy and the servo's step
+   test (about 4 s a process here): ``--jobs 1`` once, ``--jobs 2`` in each of its two spawned
+   workers (at the same time), so few members, or short runs, cap the speed-up at
+   (S + N r) / (S + N r / 2) for a start S and N runs of r seconds each.
 2. The axis: a sweep of ``--axis-members`` members (default 1,000,000) with a short
    ``run.duration`` (``--axis-duration``, default 0.1 s = 50 steps), run by ``forcetrack sweep`` in
    a child process; its peak resident memory is that child's ``ru_maxrss`` (``os.wait4``; target
@@ -26,19 +28,21 @@ import time
 from pathlib import Path
 
 
-def arm(members: int, duration: float, out: Path) -> None:
+def arm(members: int, duration: float | None, out: Path) -> None:
     walls = {}
+    what = "the whole path" if duration is None else f"{duration:g} s"
+    sets = [] if duration is None else ["--set", f"run.duration={duration}"]
     for jobs in (1, 2):  # each in a fresh process: both pay the start of their processes
-        cmd = [sys.executable, "-m", "forcetrack", "sweep", "paper-ur5e-curved", "--set", f"run.duration={duration}",
+        cmd = [sys.executable, "-m", "forcetrack", "sweep", "paper-ur5e-curved", *sets,
                "--grid", f"controller.B_r=400:600:{members}", "--jobs", str(jobs),
-               "--out", str(out / f"arm-{members}x{duration:g}s-j{jobs}")]
+               "--out", str(out / f"arm-{members}-{what.replace(' ', '')}-j{jobs}")]
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True)
         walls[jobs] = time.perf_counter() - t0
         if proc.returncode != 0:
             print(proc.stderr[-2000:])
             raise SystemExit(f"arm sweep failed: exit {proc.returncode}")
-        print(f"arm: {members} members of {duration:g} s (UR5e, curved part), --jobs {jobs}: "
+        print(f"arm: {members} members of {what} (UR5e, curved part), --jobs {jobs}: "
               f"{walls[jobs]:.2f} s wall, the command's whole process", flush=True)
     print(f"arm: {members} members, --jobs 2 vs --jobs 1: {walls[1] / walls[2]:.2f}x (target >= 1.8x; "
           f"{os.cpu_count()} CPUs)", flush=True)
@@ -74,7 +78,8 @@ def axis(members: int, duration: float, jobs: int, out: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--arm-members", type=int, nargs="+", default=[8, 32])
-    ap.add_argument("--arm-duration", type=float, default=1.0)
+    ap.add_argument("--arm-duration", type=float, default=None,
+                    help="run.duration of each arm run (s) [default: the scenario's own, its whole path]")
     ap.add_argument("--axis-members", type=int, default=1_000_000)
     ap.add_argument("--axis-duration", type=float, default=0.1)
     ap.add_argument("--axis-jobs", type=int, default=1)

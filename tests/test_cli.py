@@ -51,7 +51,14 @@ def test_stability_json_keys(example_path, tmp_path):
     assert json.loads(js2.read_text())["stable"] is False
 
 
-def test_reproduce_section4_cli(tmp_path, capsys):
+def test_reproduce_section4_cli(tmp_path, capsys, monkeypatch):
+    """The command's wiring: the named REPRODUCTION.md and the ten figures (1 s runs; the study's
+    full runs are tests/test_section4.py's, its default output folder tests/test_cli_outputs.py's)."""
+    import functools
+
+    from forcetrack.experiments import section4 as s4
+
+    monkeypatch.setattr(s4, "reproduce_section4", functools.partial(s4.reproduce_section4, duration=1.0))
     repro = tmp_path / "REPRODUCTION.md"
     assert main(["reproduce", "section4", "--out", str(tmp_path / "s4"), "--reproduction", str(repro)]) == 0
     assert "<!-- section4:begin -->" in repro.read_text()

@@ -46,7 +46,7 @@ def _write_json(path: str | None, command: str, body: dict[str, Any]) -> None:
 #: the unit printed after each metric (docs/json.md lists them all)
 METRIC_UNITS = {"force_error_rms": "N", "force_error_max": "N", "force_overshoot": "N", "settling_time": "s",
                 "contact_loss_fraction": "", "stiffness_estimate": "N/m", "first_contact_time": "s",
-                "force_true_max": "N", "real_time_factor": "", "wall_time": "s", "period_jitter_p99": "s",
+                "force_true_max": "N", "normal_error_max": "deg", "real_time_factor": "", "wall_time": "s", "period_jitter_p99": "s",
                 "overruns": "", "overrun_fraction": "", "compute_p99": "s", "packets_lost": "", "latency_p99": "s"}
 
 

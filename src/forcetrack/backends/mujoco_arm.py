@@ -185,6 +185,7 @@ class MujocoArm:
         self._qpos = d.qpos[int(qa[0]):int(qa[0]) + qa.size] if contiguous else None
         self._obj_geom = int(mujoco.mjtObj.mjOBJ_GEOM)
         self._read = None
+        self._lateral: _LateralNoise | None = None
         self._zeros6 = np.zeros(6)
         ids = np.asarray(arm.actuator_ids)
         self._ctrl = (d.ctrl[int(ids[0]):int(ids[0]) + ids.size]
@@ -293,6 +294,10 @@ class MujocoArm:
         self._sensor = cfg.sensor.with_gain_error(self._rng, ())
         # the sensor read on floats, its noise drawn from _rng in blocks (the same stream)
         self._read = self._sensor.scalar_reader(self._rng) if self._sensor.is_scalar else None
+        # the lateral force components' noise (the same noise_std as the axis), from a generator of
+        # its own, so the axial reading's stream is the one it always was
+        std = float(np.max(np.asarray(cfg.sensor.noise_std, float)))
+        self._lateral = _LateralNoise(std, cfg.seed) if std > 0.0 else None
         R = quat_to_mat(cfg.start.quat)
         q, ok, err = solve_ik(self.arm, np.asarray(cfg.start.pos, dtype=float), R,
                               HOME_Q if cfg.arm == "ur5e" else self.arm.q(d), tol=1e-9, iters=300)
@@ -494,6 +499,10 @@ class MujocoArm:
         # components exact, its axial one as read; the tool axis z points into the part, so the
         # force the part exerts on the tool is -F_axial along z
         fx, fy = mass * sd[a] - sd[f], mass * sd[a + 1] - sd[f + 1]
+        lateral = self._lateral
+        if lateral is not None:  # the sensor's noise on its lateral axes too
+            nx, ny = lateral.draw()
+            fx, fy = fx + nx, fy + ny
         fz = -F_axial
         wrench = self._zeros6.copy()  # [force; 0, 0, 0]
         wrench[0], wrench[1], wrench[2] = R0 * fx + R1 * fy + R2 * fz, R3 * fx + R4 * fy + R5 * fz, \
@@ -517,9 +526,39 @@ class MujocoArm:
         return _new_tuple(RobotState, (t, self._tcp_xpos.copy(), quat, q, wrench, F_true, t, self._k))
 
     # -- simulation only ------------------------------------------------------------------------
+    def true_normal_error(self, tcp: Any, quat: Any) -> float:
+        """The angle (deg) between the tool axis (the TCP's z, into the part) and the real part's
+        inward normal under the TCP: how far off the normal the tool stands. Simulation only (a
+        robot does not know its part)."""
+        part = self.part
+        lx, ly, _ = part.to_local(tcp)
+        nx, ny, nz = part.dir_to_world(part.normal(lx, ly))
+        w, x, y, z = quat[0], quat[1], quat[2], quat[3]
+        a = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
+        c = -(a[0] * nx + a[1] * ny + a[2] * nz)
+        return math.degrees(math.acos(1.0 if c > 1.0 else (-1.0 if c < -1.0 else c)))
+
     def true_surface_offset(self, p: Any, n: Any) -> float:
         """Where the real part is along the told normal n at the told point p (m, positive into the
         part): for logs and plots only (a robot does not know it)."""
         lx, ly, _ = self.part.to_local(p)
         q = self.part.to_world(self.part.point(lx, ly))
         return -((q[0] - p[0]) * n[0] + (q[1] - p[1]) * n[1] + (q[2] - p[2]) * n[2])
+
+
+class _LateralNoise:
+    """Gaussian noise (N, standard deviation ``std``) on the F/T sensor's two lateral force axes,
+    from ``default_rng([seed, 1])`` (not the axial reading's generator), drawn in blocks."""
+
+    def __init__(self, std: float, seed: int, block: int = 1024) -> None:
+        self.std, self._rng, self._block = std, default_rng([int(seed), 1]), block
+        self._buf: list[float] = []
+        self._i = 0
+
+    def draw(self) -> tuple[float, float]:
+        i = self._i
+        if i + 2 > len(self._buf):
+            self._buf = (self.std * self._rng.standard_normal(2 * self._block)).tolist()
+            i = 0
+        self._i = i + 2
+        return self._buf[i], self._buf[i + 1]

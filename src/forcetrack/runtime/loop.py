@@ -160,6 +160,9 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
     want_rows = keep_rows or bool(sinks)
     periods = PeriodStats()
     truth = getattr(backend, "true_surface_offset", None)
+    # the tool's angle off the real normal in the track phase (simulation: the backend knows its part)
+    normal_err = getattr(backend, "true_normal_error", None) if ctl.shape == () else None
+    normal_max = -math.inf
     planned = max(task.planned_duration(ctl.duration), Ts)
     every = max(max_steps // 50, 1)
 
@@ -229,6 +232,10 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
                 F_ctrl = F_read
             X_a = along_normal(st.tcp_pos, pt, n)
             if phase == TRACK:
+                if normal_err is not None:
+                    e = normal_err(st.tcp_pos, st.tcp_quat)
+                    if e > normal_max:
+                        normal_max = e
                 X_cmd, state = law_step(p, state, F_ctrl, ref, X_a)
                 tau += Ts
                 if tau >= path_duration:
@@ -355,6 +362,8 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
     m: dict[str, Any] = {key: to_json_value(v) for key, v in raw.items()} if not shaped else dict(raw)
     m["force_true_max"] = (to_json_value(F_max_seen) if F_max_seen != -math.inf else None) if not shaped \
         else np.where(np.isfinite(F_max_seen), F_max_seen, np.nan)
+    if normal_err is not None:
+        m["normal_error_max"] = normal_max if math.isfinite(normal_max) else None
     m["real_time_factor"] = t_end / wall if wall > 0 else None
     m.update(period_metrics(periods, Ts))
     link = backend.stats()
