@@ -531,11 +531,14 @@ class MujocoArm:
         inward normal under the TCP: how far off the normal the tool stands. Simulation only (a
         robot does not know its part)."""
         part = self.part
-        lx, ly, _ = part.to_local(tcp)
-        nx, ny, nz = part.dir_to_world(part.normal(lx, ly))
-        w, x, y, z = quat[0], quat[1], quat[2], quat[3]
-        a = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
-        c = -(a[0] * nx + a[1] * ny + a[2] * nz)
+        px, py, _ = tcp.tolist() if type(tcp) is np.ndarray else tcp
+        w, x, y, z = quat.tolist() if type(quat) is np.ndarray else quat
+        cs, sn = part._cs  # part.to_local() and dir_to_world(), written out (the same arithmetic)
+        P = part.position
+        dx, dy = px - P[0], py - P[1]
+        n0, n1, nz = part.height_normal(cs * dx + sn * dy, -sn * dx + cs * dy)[1]
+        nx, ny = cs * n0 - sn * n1, sn * n0 + cs * n1
+        c = -((2.0 * (x * z + w * y)) * nx + (2.0 * (y * z - w * x)) * ny + (1.0 - 2.0 * (x * x + y * y)) * nz)
         return math.degrees(math.acos(1.0 if c > 1.0 else (-1.0 if c < -1.0 else c)))
 
     def true_surface_offset(self, p: Any, n: Any) -> float:

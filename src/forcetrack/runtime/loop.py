@@ -58,6 +58,9 @@ from .clocks import PeriodStats, SimClock, period_metrics
 
 __all__ = ["ControlSpec", "LoopOutcome", "run_task", "LOG_COLUMNS", "LOG_UNITS"]
 
+#: ``normal_error_max`` samples the tool's angle off the normal every this many periods (100 Hz at
+#: Ts = 2 ms: the orientation moves with the servo's lag, tens of ms; a few us a sample)
+NORMAL_EVERY = 5
 #: how many times the settle lifts a sagging arm's command before it stops the run
 SAG_LIFTS = 5
 #: the phases' indices in ``PHASES`` (the loop compares integers)
@@ -232,7 +235,7 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
                 F_ctrl = F_read
             X_a = along_normal(st.tcp_pos, pt, n)
             if phase == TRACK:
-                if normal_err is not None:
+                if normal_err is not None and k % NORMAL_EVERY == 0:
                     e = normal_err(st.tcp_pos, st.tcp_quat)
                     if e > normal_max:
                         normal_max = e
