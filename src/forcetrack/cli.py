@@ -403,10 +403,14 @@ def reproduce(study: str, out_dir: str | None, reproduction_path: str | None) ->
               help="Folder for results.parquet, results.csv, parts/ and sweep.json; rerun with the same "
                    "folder and arguments to resume.")
 @click.option("--yes", is_flag=True, help="Run more than 1,000,000 members on the axis or 10,000 on an arm.")
+@click.option("--kernel", type=click.Choice(["numpy", "numba", "auto"]), default="numpy", show_default=True,
+              help="The axis batches: numpy (the reference), numba (compiled, the same numbers; compiles in "
+                   "about 15 s a process: pip install 'forcetrack[fast]'), or auto (numba where installed and "
+                   "it covers the scenario, else numpy).")
 @_set_option
 def sweep(scenario: str, grids: Sequence[str], random_n: int | None, seed: int | None, common_noise: bool,
           jobs: int, engine: str, address: str | None, chunk: int | None, out_dir: str, yes: bool,
-          sets: Sequence[str]) -> None:
+          kernel: str, sets: Sequence[str]) -> None:
     """Run SCENARIO (a TOML file or a built-in name) over a grid or random draws of numeric keys;
     results stream to OUT/results.parquet and OUT/results.csv, one row a member (docs/sweep.md)."""
     from . import sweep as S
@@ -415,9 +419,10 @@ def sweep(scenario: str, grids: Sequence[str], random_n: int | None, seed: int |
     plan = S.plan_sweep(sc, grids, random=random_n, seed=seed, common_noise=common_noise, yes=yes,
                         source=scenario, sets=sets)
     args = {"scenario": scenario, "set": list(sets), "grid": list(grids), "random": random_n, "seed": seed,
-            "common_noise": common_noise, "jobs": jobs, "engine": engine, "address": address, "chunk": chunk}
+            "common_noise": common_noise, "jobs": jobs, "engine": engine, "address": address, "chunk": chunk,
+            "kernel": kernel}
     with _progress(f"sweep {sc.name}") as progress:
-        res = S.run_sweep(plan, out_dir, jobs=jobs, engine=engine, address=address, chunk=chunk,
+        res = S.run_sweep(plan, out_dir, jobs=jobs, engine=engine, address=address, chunk=chunk, kernel=kernel,
                           progress=progress, arguments=args)
     click.echo(f"sweep {sc.name}: {res.members} members: {res.done} run now, {res.skipped} skipped (done before), "
                f"{res.stopped} stopped by the supervisor, {res.refused} refused; wall time {res.wall_time:.3g} s")

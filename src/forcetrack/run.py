@@ -131,7 +131,7 @@ def simulate_batch(base: Scenario, overrides: Mapping[str, Sequence[Any]] | None
                    trace: bool = False, log: str | Path | None = None,
                    progress: Callable[[float], None] | None = None,
                    common_noise: bool = False, members: int | None = None,
-                   seeds: Sequence[int] | None = None) -> BatchResult:
+                   seeds: Sequence[int] | None = None, kernel: str = "numpy") -> BatchResult:
     """Run ``base`` with numeric keys varied over a batch: ``{"controller.K_r": [0.6, 1, 1.6]}``
     (all lists the same length N; member i takes element i of each). Values are validated against
     the schema like a scenario's. ``members`` = N without overrides runs N copies of ``base`` (N noise
@@ -143,7 +143,12 @@ def simulate_batch(base: Scenario, overrides: Mapping[str, Sequence[Any]] | None
     ``seeds`` (N whole numbers >= 0): member i draws its gain error and noise from its own generator
     seeded ``seeds[i]``, so member i equals ``simulate(base.with_overrides({..., "run.seed":
     seeds[i]}))`` to the last bit (what ``forcetrack sweep`` uses); without it (None) the batch draws
-    from one generator seeded ``run.seed`` and member i's noise is not that of a run alone."""
+    from one generator seeded ``run.seed`` and member i's noise is not that of a run alone.
+
+    ``kernel``: "numpy" (the reference: the runtime loop on numpy arrays), "numba" (the compiled
+    kernel ``kernels.axis_jit``: the same numbers; a one-line ScenarioError where it does not apply,
+    e.g. a law without a kernel, faults, a trace, or numba not installed: ``pip install
+    'forcetrack[fast]'``) or "auto" (numba where it is installed and applies, else numpy)."""
     if base.robot.plant != "axis":
         raise ScenarioError(f"batch error: robot.plant = {base.robot.plant!r}: batches run on the 'axis' "
                             "plant; run arm scenarios one at a time with simulate()")
@@ -170,13 +175,46 @@ def simulate_batch(base: Scenario, overrides: Mapping[str, Sequence[Any]] | None
                                 "for all): give one")
     if log is not None and n != 1:
         raise ScenarioError("batch error: a run log is written for a single scenario only")
+    compiled = _use_kernel(kernel, base, ov, trace, log)
     t0 = time.perf_counter()
-    metrics, tr, stop, verdicts, t_end = _execute(base, ov, (n,), trace, log, progress, common_noise, seed_arr)
+    if compiled:
+        from .kernels.axis_jit import run_axis_batch
+
+        metrics, tr, stop, verdicts, t_end = run_axis_batch(base, ov, (n,), progress, common_noise, seed_arr)
+    else:
+        metrics, tr, stop, verdicts, t_end = _execute(base, ov, (n,), trace, log, progress, common_noise, seed_arr)
     res = BatchResult(base, ov, metrics, tr, time.perf_counter() - t0, n, verdicts, t_end, seed_arr)
     if stop is not None:
         res.safety = stop
         raise SafetyStop(f"safety stop at t = {stop['t']:.3f} s: {stop['reason']}", partial=res)
     return res
+
+
+KERNELS = ("numpy", "numba", "auto")
+
+
+def _use_kernel(kernel: str, base: Scenario, ov: Mapping[str, np.ndarray], trace: bool,
+                log: str | Path | None) -> bool:
+    """Whether the batch runs on the compiled kernel (``simulate_batch``'s ``kernel``)."""
+    if kernel not in KERNELS:
+        raise ScenarioError(f"batch error: kernel = {kernel!r}; allowed: {', '.join(KERNELS)}")
+    if kernel == "numpy":
+        return False
+    from .kernels import INSTALL_HINT, KernelUnsupported, numba_available
+
+    if not numba_available():
+        if kernel == "auto":
+            return False
+        raise ScenarioError(f"batch error: kernel = 'numba': numba is not installed: {INSTALL_HINT}")
+    from .kernels.axis_jit import check_supported
+
+    try:
+        check_supported(base, ov, trace=trace, log=log)
+    except KernelUnsupported as exc:
+        if kernel == "auto":
+            return False
+        raise ScenarioError(f"batch error: kernel = 'numba': {exc.reason}") from None
+    return True
 
 
 def _validate_values(base: Scenario, key: str, values: np.ndarray) -> None:

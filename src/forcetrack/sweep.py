@@ -337,9 +337,10 @@ def _tasks(plan: SweepPlan, todo: np.ndarray, chunk: int) -> Iterator[dict[str, 
 _BLOCK = 200_000  # members whose values are generated at a time
 
 
-def _payload(plan: SweepPlan, task: Mapping[str, Any]) -> dict[str, Any]:
+def _payload(plan: SweepPlan, task: Mapping[str, Any], kernel: str = "numpy") -> dict[str, Any]:
     """What a worker needs: plain data (it pickles to a spawned process or a Ray node)."""
     return {"scenario": plan.scenario.to_dict(), "base_dir": plan.scenario.base_dir, "plant": plan.plant,
+            "kernel": kernel,
             "keys": plan.keys, "group_keys": _group_keys(plan) if plan.plant == "axis" else [],
             "members": np.asarray(task["members"]), "values": dict(task["values"]),
             "columns": plan.columns()}
@@ -430,7 +431,8 @@ def _run_axis(base: Scenario, payload: Mapping[str, Any], vals: Mapping[str, np.
     varied = {k: vals[k][ok] for k in vals if k not in group and k != "run.seed"}
     seeds = vals["run.seed"][ok].astype(np.int64)
     try:
-        res = simulate_batch(gbase, varied, seeds=seeds, members=None if varied else ok.size)
+        res = simulate_batch(gbase, varied, seeds=seeds, members=None if varied else ok.size,
+                             kernel=payload.get("kernel", "numpy"))
     except SafetyStop as exc:
         if ok.size == 1:
             rows.stopped[ok[0]], rows.rule[ok[0]] = True, "non-finite command"
@@ -654,12 +656,14 @@ def _check_resume(out: Path, plan: SweepPlan, arguments: Mapping[str, Any]) -> N
 
 
 def run_sweep(plan: SweepPlan, out: str | Path, *, jobs: int = 1, engine: str = "local",
-              address: str | None = None, chunk: int | None = None,
+              address: str | None = None, chunk: int | None = None, kernel: str = "numpy",
               progress: Callable[..., None] | None = None, arguments: Mapping[str, Any] | None = None,
               _stop_after: int | None = None, _ray_init: Mapping[str, Any] | None = None) -> SweepSummary:
     """Run ``plan`` into ``out`` (see the module docstring), skipping the members already done there.
     ``jobs``: worker processes (local) or tasks in flight per CPU (ray: the cluster's CPUs);
-    ``chunk``: members per task and per part file (default ``DEFAULT_CHUNK``). ``_stop_after``
+    ``chunk``: members per task and per part file (default ``DEFAULT_CHUNK``). ``kernel``: the axis
+    batches' (``run.simulate_batch``: "numpy", the reference; "numba", the compiled kernel; "auto",
+    numba where it is installed and covers the batch). ``_stop_after``
     (tests): stop after that many tasks, as a kill would. ``_ray_init``: extra ``ray.init``
     arguments (tests: a local Ray with num_cpus = 2)."""
     if engine not in ("local", "ray"):
@@ -668,6 +672,15 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, jobs: int = 1, engine: str = 
         raise SweepError("sweep: --address is the Ray cluster's: give --engine ray with it")
     if jobs < 1:
         raise SweepError(f"sweep: --jobs {jobs}: must be a whole number >= 1")
+    from .run import KERNELS
+
+    if kernel not in KERNELS:
+        raise SweepError(f"sweep: --kernel {kernel!r}: must be one of {', '.join(KERNELS)}")
+    if kernel == "numba" and plan.plant == "axis":  # said before anything runs, not per task
+        from .kernels import INSTALL_HINT, numba_available
+
+        if not numba_available():
+            raise SweepError(f"sweep: --kernel numba: numba is not installed: {INSTALL_HINT}")
     chunk = DEFAULT_CHUNK[plan.plant] if chunk is None else int(chunk)
     if chunk < 1:
         raise SweepError(f"sweep: --chunk {chunk}: must be a whole number >= 1")
@@ -679,7 +692,7 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, jobs: int = 1, engine: str = 
     done_before = results.done()
     todo = np.setdiff1d(np.arange(plan.n, dtype=np.int64), done_before)
     total, finished = plan.n, int(done_before.size)
-    tasks = (_payload(plan, t) for t in _tasks(plan, todo, chunk))
+    tasks = (_payload(plan, t, kernel) for t in _tasks(plan, todo, chunk))
     results.open()
     n_tasks = 0
     try:
