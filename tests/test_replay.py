@@ -19,7 +19,9 @@ from forcetrack.scenario import load_builtin_scenario
 OVERRIDES = {"path.kind": "horizontal", "run.duration": 2.0}  # sensor noise left on
 ROWS = 1000  # 2 s at 500 Hz
 #: metrics that come from the law's state or the wall clock, not from the recorded forces
-LAW_METRICS = {"stiffness_estimate", "real_time_factor"}
+#: not the replay's: the law's own estimate, the wall clock, and the tool's angle off the real part's
+#: normal (the simulated arm knows its part; a replayed log has none)
+LAW_METRICS = {"stiffness_estimate", "real_time_factor", "normal_error_max"}
 
 
 @pytest.fixture(scope="module")
