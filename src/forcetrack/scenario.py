@@ -169,6 +169,8 @@ class WorkpieceConfig(_Section):
     amplitude: float = _f(0.008, "m", "complex: scale of the analytic freeform surface", ge=0.0, le=0.1)
     height_map: str = _f("", "path", "complex: a CSV or NPY grid of heights (m), rows along y; "
                          "relative to the scenario file; '' = the analytic surface")
+    freeform_seed: int = _f(0, "-", "complex, analytic: 0 = the paper-like freeform; k >= 1 = another "
+                            "freeform of its scales, drawn from seed k (parts a tuning never saw)", ge=0, le=1_000_000)
     position: list[float] = _f([-0.50, -0.13, 0.20], "m", "world position of the centre of the part's top (the UR5e faces -x)")
     yaw: float = _f(0.0, "rad", "rotation of the part about world z", ge=-7.0, le=7.0)
     reference: Literal["part", "flat"] = _f("part", "-", "the surface the controller is told: the part, "

@@ -131,6 +131,12 @@ CATALOG: tuple[BenchScenario, ...] = (
                   {"sensor.noise_std": 0.5, "sensor.vibration_amplitude": 1.0, "sensor.vibration_frequency": 83.3}),
     BenchScenario("servo-lag-delay", "the curved surface, 10 ms servo lag and one period of delay",
                   {"robot.servo_lag": 0.01, "robot.delay_steps": 1}),
+    # held out: freeform parts no tuning saw (``plants.parts.freeform_terms``), told flat, with the
+    # paper's FT300 noise and the polisher's vibration (the freeform example's sensor and tool)
+    *(BenchScenario(f"freeform-{k}-told-flat", f"a freeform nickel part no tuning saw "
+                    f"(workpiece.freeform_seed = {k}), the controller told a flat one", {}, told_wrong=True,
+                    arm={"path.kind": "horizontal", "workpiece.reference": "flat", "workpiece.freeform_seed": k},
+                    axis=False, arm_base="paper-ur5e-complex.toml") for k in (1, 2)),
     BenchScenario("friction-0.8", "the UR5e on the curved part with Coulomb friction 0.8 between pad and part",
                   {}, arm={"path.kind": "horizontal", "environment.friction": 0.8}, axis=False),
     BenchScenario("polishing-10N", "the paper's polishing setting on the axis: F_d 10 N, K_e 8500 N/m "
@@ -563,6 +569,14 @@ def write_benchmarks_md(res: BenchResult, path: str | Path, command: str) -> Pat
             "| scenario | " + " | ".join(f"`{l}`" for l in laws) + " |", "|---|" + "---|" * len(laws)]
     for s in scen:
         out.append(f"| `{s}` | " + " | ".join(_fmt(res.metric(s, l, "force_error_max")) for l in laws) + " |")
+    if res.plant != "axis":
+        out += ["", "## The tool's largest angle off the real normal (deg), `normal_error_max`", "",
+                "Over the track phase, between the tool axis and the real part's normal under the TCP "
+                "(docs/json.md): a law acts along the normal it is told; told a flat surface, the tool stays "
+                "upright on a curved part.", "",
+                "| scenario | " + " | ".join(f"`{l}`" for l in laws) + " |", "|---|" + "---|" * len(laws)]
+        for s in scen:
+            out.append(f"| `{s}` | " + " | ".join(_fmt(res.metric(s, l, "normal_error_max")) for l in laws) + " |")
     q_res = max((r.get("resolution") or 0.0) for r in res.results)
     ident = [law for law in laws if any(r["law"] == law and r["metrics"].get("stiffness_estimate") is not None
                                         for r in res.results)]

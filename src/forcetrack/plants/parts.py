@@ -7,8 +7,9 @@ position (m) and a yaw about world z (rad).
 - ``curved``: a convex cylinder section of radius R (m), axis along y: f = sqrt(R^2 - x^2) - R
   (aluminium in the paper's Sect. 5.1). Simulated with MuJoCo's soft contact on a cylinder geom.
 - ``flat``: f = 0, for a surface the controller is told flat.
-- ``complex``: a freeform surface (nickel, Sect. 5.2) from the analytic function ``FREEFORM`` scaled by
-  ``amplitude``, or from a height-map grid file (CSV or NPY, rows along y from -Ly/2 to +Ly/2,
+- ``complex``: a freeform surface (nickel, Sect. 5.2) from the analytic function ``FREEFORM`` (or
+  the terms :func:`freeform_terms` draws for a numbered part) scaled by ``amplitude``, or from a
+  height-map grid file (CSV or NPY, rows along y from -Ly/2 to +Ly/2,
   columns along x from -Lx/2 to +Lx/2, heights in m). Simulated with a contact force computed from the
   surface itself (``penalty_contact``), because MuJoCo's heightfield contacts cannot be tuned to a
   stiffness (simulation-facts.md).
@@ -33,6 +34,22 @@ from ..errors import ScenarioError
 FREEFORM = ((1.0, 0.24, 0.30, 0.0), (0.35, 0.11, 0.16, 1.0), (0.15, 0.07, 0.5, 2.0))
 
 
+def freeform_terms(seed: int) -> tuple[tuple[float, float, float, float], ...]:
+    """The terms of freeform part number ``seed`` (>= 1): three of ``FREEFORM``'s form, drawn from
+    ``numpy.random.default_rng([0xF4EE, seed])`` at its scales (relative amplitudes 1, 0.2-0.5 and
+    0.1-0.25; wavelengths along x 0.08-0.3 m, the longest first, and along y 0.12-0.5 m; phases
+    0-2 pi), so that a benchmark can hold out surfaces its tuning never saw. Scaled by
+    ``amplitude`` like the analytic part's."""
+    if int(seed) < 1:
+        raise ValueError(f"freeform seed {seed!r}: must be a whole number >= 1 (0 is FREEFORM itself)")
+    rng = np.random.default_rng([0xF4EE, int(seed)])
+    a = (1.0, float(rng.uniform(0.2, 0.5)), float(rng.uniform(0.1, 0.25)))
+    lx = sorted((float(v) for v in rng.uniform(0.08, 0.3, 3)), reverse=True)
+    ly = [float(v) for v in rng.uniform(0.12, 0.5, 3)]
+    ph = [float(v) for v in rng.uniform(0.0, 2.0 * math.pi, 3)]
+    return tuple((a[i], lx[i], ly[i], ph[i]) for i in range(3))
+
+
 @dataclass(frozen=True)
 class Part:
     """A workpiece: kind, size (m), placement, and its surface f(x, y) in the part frame."""
@@ -45,6 +62,9 @@ class Part:
     radius: float = 0.30  # m, curved: the cylinder's radius
     amplitude: float = 0.008  # m, complex (analytic): scale of FREEFORM
     height_map: np.ndarray | None = field(default=None, repr=False)  # (ny, nx) m, complex from a file
+    #: complex (analytic): the terms (a, lx, ly, phase) of its sum, ``FREEFORM`` when None
+    #: (:func:`freeform_terms` draws others: parts nobody has tuned on)
+    terms: tuple[tuple[float, float, float, float], ...] | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in ("curved", "complex", "flat"):
@@ -57,7 +77,7 @@ class Part:
         # the analytic freeform's terms with their constant factors (the same products as in
         # surface(): A wx and A wy are formed first there too)
         terms = []
-        for a, lx, ly, ph in FREEFORM:
+        for a, lx, ly, ph in (self.terms or FREEFORM):
             wx, wy = 2 * math.pi / lx, 2 * math.pi / ly
             A = a * self.amplitude
             terms.append((A, wx, wy, ph, A * wx, A * wy))

@@ -19,7 +19,7 @@ from ..laws import Reference, get_law, law_params
 from ..paths import plan
 from ..plants.arm_model import ToolSpec
 from ..plants.contact import told_penetration
-from ..plants.parts import Part, load_height_map
+from ..plants.parts import Part, freeform_terms, load_height_map
 from ..plants.sensor import Sensor
 from ..task.polishing import PolishingTask, TaskTimes
 from ..safety.check import loop_verdict, press_capability
@@ -38,7 +38,8 @@ def make_part(sc: Any, told: bool = False) -> Part:
     kind = w.kind
     if told and w.reference == "flat":
         kind, hm = "flat", None
-    return Part(kind, w.length, w.width, tuple(w.position), w.yaw, w.radius, w.amplitude, hm)
+    terms = freeform_terms(w.freeform_seed) if (kind == "complex" and w.freeform_seed) else None
+    return Part(kind, w.length, w.width, tuple(w.position), w.yaw, w.radius, w.amplitude, hm, terms)
 
 
 def _uses_truth(sc: Any) -> bool:
