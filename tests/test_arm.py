@@ -142,6 +142,7 @@ ARM_HONOURED = {
     "workpiece.position": {"workpiece.position": [-0.45, -0.13, 0.20]},
     "workpiece.reference": {"workpiece.reference": "flat"},
     "workpiece.reference_offset": {"workpiece.reference_offset": 0.001},
+    "workpiece.estimate_normal": {"workpiece.estimate_normal": True},
     "tool.mass": {"tool.mass": 0.8},
     "tool.rpm": {"tool.rpm": 7000.0, "tool.vibration_1x": 0.4},
     "tool.vibration_1x": {"tool.vibration_1x": 0.4},
@@ -195,7 +196,12 @@ def test_arm_keys_are_all_covered():
     covered = set(ARM_HONOURED) | {"workpiece.material", "workpiece.width", "workpiece.amplitude",
                                    "workpiece.height_map", "tool.pad_diameter", "tool.length",
                                    "tool.vibration_2x", "path.accel", "path.step_over", "path.margin",
-                                   "path.retreat"}
+                                   "path.retreat",
+                                   # tests/test_normal_error.py (the numbered freeform parts) and
+                                   # tests/test_surface_estimator.py (the estimator's settings)
+                                   "workpiece.freeform_seed", "workpiece.estimate_force_min",
+                                   "workpiece.estimate_noise_max", "workpiece.estimate_baseline",
+                                   "workpiece.estimate_rate_max", "workpiece.estimate_tau"}
     assert arm_keys <= covered, arm_keys - covered
 
 

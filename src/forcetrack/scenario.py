@@ -173,8 +173,22 @@ class WorkpieceConfig(_Section):
                             "freeform of its scales, drawn from seed k (parts a tuning never saw)", ge=0, le=1_000_000)
     position: list[float] = _f([-0.50, -0.13, 0.20], "m", "world position of the centre of the part's top (the UR5e faces -x)")
     yaw: float = _f(0.0, "rad", "rotation of the part about world z", ge=-7.0, le=7.0)
-    reference: Literal["part", "flat"] = _f("part", "-", "the surface the controller is told: the part, "
-                                           "or the flat plane through its centre")
+    reference: Literal["part", "flat", "estimated"] = _f(
+        "part", "-", "the surface the controller is told: the part, the flat plane through its centre, "
+        "or 'estimated': that plane as the start, the normal learned from the contact (estimate_normal on; "
+        "the height is the law's to track)")
+    estimate_normal: bool = _f(False, "-", "arm: turn the tool onto the surface normal estimated from the "
+                               "contact force and the path so far, about the pad's centre (docs/surface.md); on "
+                               "with reference = 'estimated'")
+    estimate_force_min: float = _f(0.5, "-", "the least force, as a fraction of F_d, the normal is estimated "
+                                   "from (lighter: the told normal)", gt=0.0, le=2.0)
+    estimate_noise_max: float = _f(15.0, "deg", "the most scatter of the measured normals the estimate is used "
+                                   "with (noisier: the told normal)", gt=0.0, le=45.0)
+    estimate_baseline: float = _f(0.004, "m", "the travel along the path whose chord gives the slope along the "
+                                  "feed", gt=0.0, le=0.1)
+    estimate_rate_max: float = _f(5.0, "deg/s", "the fastest the tool turns onto the estimated normal",
+                                  gt=0.0, le=3600.0)
+    estimate_tau: float = _f(0.3, "s", "the estimate's smoothing time constant", gt=0.0, le=10.0)
     reference_offset: float = _f(0.0, "m", "told minus real, along the normal (out of the part)", ge=-0.1, le=0.1)
 
 

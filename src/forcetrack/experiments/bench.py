@@ -137,6 +137,16 @@ CATALOG: tuple[BenchScenario, ...] = (
                     f"(workpiece.freeform_seed = {k}), the controller told a flat one", {}, told_wrong=True,
                     arm={"path.kind": "horizontal", "workpiece.reference": "flat", "workpiece.freeform_seed": k},
                     axis=False, arm_base="paper-ur5e-complex.toml") for k in (1, 2)),
+    # the same, the tool stood on the normal the task estimates from the contact (docs/surface.md)
+    BenchScenario("curved-told-flat-estimated", "the paper's curved part told flat, the tool on the normal "
+                  "estimated from the contact (workpiece.estimate_normal)", {}, told_wrong=True,
+                  arm={"path.kind": "horizontal", "workpiece.reference": "flat", "workpiece.estimate_normal": True},
+                  axis=False),
+    *(BenchScenario(f"freeform-{k}-estimated", f"freeform-{k}-told-flat, the tool on the normal estimated from "
+                    "the contact (workpiece.estimate_normal)", {}, told_wrong=True,
+                    arm={"path.kind": "horizontal", "workpiece.reference": "flat", "workpiece.freeform_seed": k,
+                         "workpiece.estimate_normal": True},
+                    axis=False, arm_base="paper-ur5e-complex.toml") for k in (1, 2)),
     BenchScenario("friction-0.8", "the UR5e on the curved part with Coulomb friction 0.8 between pad and part",
                   {}, arm={"path.kind": "horizontal", "environment.friction": 0.8}, axis=False),
     BenchScenario("polishing-10N", "the paper's polishing setting on the axis: F_d 10 N, K_e 8500 N/m "

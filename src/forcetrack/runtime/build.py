@@ -36,7 +36,7 @@ def make_part(sc: Any, told: bool = False) -> Part:
     w = sc.workpiece
     hm = load_height_map(sc.resolve(w.height_map)) if (w.kind == "complex" and w.height_map) else None
     kind = w.kind
-    if told and w.reference == "flat":
+    if told and w.reference in ("flat", "estimated"):
         kind, hm = "flat", None
     terms = freeform_terms(w.freeform_seed) if (kind == "complex" and w.freeform_seed) else None
     return Part(kind, w.length, w.width, tuple(w.position), w.yaw, w.radius, w.amplitude, hm, terms)
@@ -57,7 +57,17 @@ def make_task(sc: Any, part: Part | None = None, truth: bool | None = None) -> P
                 accel=sc.path.accel, margin=sc.path.margin, step_over=sc.path.step_over)
     times = TaskTimes(start_gap=sc.robot.start_gap, approach_speed=sc.path.approach_speed, dwell=sc.path.dwell,
                       retreat=sc.path.retreat)
-    return PolishingTask(told, offset, path, times)
+    task = PolishingTask(told, offset, path, times)
+    w = sc.workpiece
+    if (w.estimate_normal or w.reference == "estimated") and not truth:
+        from ..sensing.surface import EstimatorSettings, NormalEstimator
+
+        settings = EstimatorSettings(F_min=w.estimate_force_min * sc.controller.F_d,
+                                     sigma_max=math.radians(w.estimate_noise_max), baseline=w.estimate_baseline,
+                                     tau=w.estimate_tau, rate_max=math.radians(w.estimate_rate_max),
+                                     K_e=sc.controller.K_e_nominal, Ts=sc.run.Ts)
+        task.use_estimator(NormalEstimator(settings, task.frame(0.0)[1]), 0.5 * sc.tool.pad_diameter)
+    return task
 
 
 MATERIAL = {"curved": "aluminium", "complex": "nickel"}

@@ -7,7 +7,8 @@ Per control period, in this order:
    true contact force);
 2. **sense**: the force the task reads from the state (``task.sense``: on an arm the force along the
    tool axis, ``sensing.axial_force``), less the tare, through the force filters (``signal``); the
-   tool's position along the told normal (``task.along_normal``);
+   tool's position along the told normal (``task.along_normal``); a task with a surface estimator
+   learns the normal from this state (``task.observe``: docs/surface.md);
 3. **task**: the phase (settle and tare, guarded approach, dwell, path, retreat) and the
    told-surface frame at the path time, and the reference (constant along the normal on an arm;
    Fig. 2's, along the feed, on the axis: ``task.reference``);
@@ -166,6 +167,8 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
     # the tool's angle off the real normal in the track phase (simulation: the backend knows its part)
     normal_err = getattr(backend, "true_normal_error", None) if ctl.shape == () else None
     normal_max = -math.inf
+    # the task's surface estimator, if it has one (``task.polishing.PolishingTask.observe``)
+    observe = task.observe if getattr(task, "estimator", None) is not None else None
     planned = max(task.planned_duration(ctl.duration), Ts)
     every = max(max_steps // 50, 1)
 
@@ -229,6 +232,8 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
             elif bsup is not None:
                 F_meas = bsup.reading(t, F_meas)
             F_read = F_meas - zero
+            if observe is not None:
+                observe(st, phase, F_read, tau)
             if stages:
                 F_ctrl, fstate = chain_step(filt, fstate, F_read)
             else:

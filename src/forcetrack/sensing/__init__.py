@@ -3,7 +3,9 @@
 - :func:`axial_force`: the force along the tool axis (N, positive when the part pushes the tool
   back), from the wrench (base frame) and the TCP's orientation;
 - :class:`Tare`: the sensor's zero, averaged over a window in free space;
-- the filters on the measured force (low-pass, notches) are ``forcetrack.signal``'s.
+- the filters on the measured force (low-pass, notches) are ``forcetrack.signal``'s;
+- :mod:`forcetrack.sensing.surface`: the surface normal estimated from the contact force and the
+  path so far (``workpiece.estimate_normal``).
 """
 
 from __future__ import annotations

@@ -26,11 +26,13 @@ from ..backends.base import PoseTarget
 from ..paths import ToolPath
 from ..plants.parts import Part
 from ..sensing import axial_force
+from ..sensing import tool_axis as _axis
 
 __all__ = ["PHASES", "TaskTimes", "PolishingTask"]
 
 #: The task's phases, in order (the log's ``phase`` column is the index).
 PHASES = ("settle", "approach", "dwell", "track", "retreat")
+_DWELL, _TRACK, _RETREAT = PHASES.index("dwell"), PHASES.index("track"), PHASES.index("retreat")
 
 _F64 = np.dtype(np.float64)
 #: numpy's names the per-period code uses, bound once (numpy's module has a __getattr__, so
@@ -83,6 +85,13 @@ class PolishingTask:
 
     def __init__(self, told: Part, offset: float, path: ToolPath, times: TaskTimes) -> None:
         self.told, self.offset, self.path, self.times = told, float(offset), path, times
+        #: ``sensing.surface.NormalEstimator`` or None (:meth:`use_estimator`): with one,
+        #: :meth:`observe` learns the normal from the contact and the tool stands on it
+        self.estimator: Any = None
+        self.pad_radius = 0.0
+        self._n_est: Any = None  # the estimated normal the tool stands on (None: the told one)
+        self._up: Any = None  # the tool's measured "up", last observed
+        self._s_path = 0.0  # m travelled along the path in contact (the estimator's chord)
         self._ex = told.dir_to_world((1.0, 0.0, 0.0))
         self._quat = np.empty(4)
         self._R9 = np.empty(9)
@@ -109,6 +118,69 @@ class PolishingTask:
         out = (p, n)
         self._last = (tau, out)
         return out
+
+    def observe(self, st: Any, phase: int, F: float, tau: float) -> None:
+        """With an estimator, one period of the robot's state ``st``, the phase's index in
+        ``PHASES``, the tared force along the tool axis ``F`` (N) and the path time ``tau`` (s):
+        in the dwell and the track the estimator learns the normal from the contact; elsewhere the
+        told normal holds. Without an estimator the loop does not call it."""
+        est = self.estimator
+        if phase != _DWELL and phase != _TRACK:
+            if phase != _RETREAT:  # before contact: the told normal (the retreat keeps the last estimate)
+                self._n_est = None
+                self._s_path = 0.0
+                est.reset_path()
+            return
+        x, y, vx, vy, _ = self.path.at(tau)
+        self._s_path += math.sqrt(vx * vx + vy * vy) * est.s.Ts  # the plan's travel, m
+        told = self.told
+        _, nl = told.height_normal(x, y)
+        n_told = told.dir_to_world(nl)
+        feed = told.dir_to_world((vx, vy, 0.0))
+        k = math.sqrt(feed[0] ** 2 + feed[1] ** 2 + feed[2] ** 2)
+        feed = (feed[0] / k, feed[1] / k, feed[2] / k) if k > 0.0 else (0.0, 0.0, 0.0)
+        w = st.wrench
+        a = _axis(st.tcp_quat)
+        self._up = (-a[0], -a[1], -a[2])  # the tool's measured "up" (along_normal's pad centre)
+        f = (float(w[0]), float(w[1]), float(w[2]))
+        raw = -(a[0] * f[0] + a[1] * f[1] + a[2] * f[2])  # the axial force before the tare
+        z = raw - F  # the tare, along the tool axis
+        f = (f[0] + z * a[0], f[1] + z * a[1], f[2] + z * a[2])
+        n = est.update(st.tcp_pos, f, F, feed, n_told, self._s_path)
+        # until the estimator has had a normal, the told one, on the told paths (the same run)
+        self._n_est = n if est.updates else None
+
+    def use_estimator(self, estimator: Any, pad_radius: float) -> None:
+        """Learn the normal from the contact (``sensing.surface.NormalEstimator``) and stand the
+        tool on it. The law still acts along the told normal n, on the pad's centre (the centre of
+        its sphere, ``pad_radius`` m above the face): the centre follows p - (X - r) n whatever the
+        tool's orientation, and the tool turns about it, so turning the tool does not move the
+        contact of a spherical pad; X_a is the measured centre's position along n, less r. Until the
+        estimator has a normal (and outside the dwell and track phases) the told one holds."""
+        self.estimator, self.pad_radius = estimator, float(pad_radius)
+        self.target = self._target_pivot  # type: ignore[method-assign]
+        self.along_normal = self._along_normal_pivot  # type: ignore[method-assign]
+        self._last = (math.nan, None)
+
+    def _target_pivot(self, p: Any, n: Any, X: float) -> PoseTarget:
+        u = self._n_est
+        if u is None:
+            return PolishingTask.target(self, p, n, X)
+        r = self.pad_radius
+        k = X - r  # the pad centre c = p - (X - r) n, the TCP c - r u, the tool axis along -u
+        pos, R = self.pose(p, u, 0.0)
+        pos[0], pos[1], pos[2] = p[0] - k * n[0] - r * u[0], p[1] - k * n[1] - r * u[1], p[2] - k * n[2] - r * u[2]
+        quat = _empty(4)
+        (_MAT2QUAT or _mat2quat())(quat, R.ravel())
+        return _new_tuple(PoseTarget, (pos, quat))
+
+    def _along_normal_pivot(self, tcp: Any, p: Any, n: Any) -> float:
+        up = self._up
+        if self._n_est is None or up is None:
+            return PolishingTask.along_normal(tcp, p, n)
+        r = self.pad_radius
+        c = (float(tcp[0]) + r * up[0], float(tcp[1]) + r * up[1], float(tcp[2]) + r * up[2])
+        return r - ((c[0] - p[0]) * n[0] + (c[1] - p[1]) * n[1] + (c[2] - p[2]) * n[2])
 
     def pose(self, p: Any, n: Any, X: float) -> tuple[np.ndarray, np.ndarray]:
         """(position (3,) m, rotation (3, 3)) of the TCP for the command X (m, along -n from p),
