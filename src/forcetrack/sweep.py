@@ -50,7 +50,8 @@ __all__ = ["GridAxis", "SweepPlan", "SweepSummary", "parse_grid", "plan_sweep", 
 
 #: the axis's metrics, in the order of the columns
 AXIS_METRICS = tuple(METRIC_KEYS) + ("first_contact_time", "force_true_max")
-#: an arm's: the axis's and the real-time factor (simulated / wall time: not reproducible to the bit)
+#: an arm's: the axis's, the tool's angle off the real normal, and the real-time factor (simulated /
+#: wall time: not reproducible to the bit)
 ARM_METRICS = AXIS_METRICS + ("normal_error_max", "real_time_factor")
 #: the supervisor's verdict per member: stopped (bool), the rule that tripped, when (s), the value and
 #: the limit (in the rule's unit), the clamps; ``refused``: why the member did not run ('' if it did)
