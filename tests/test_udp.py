@@ -524,12 +524,14 @@ def test_allow_list_drops_other_peers():
         cl = UdpBackend(srv.url, bind=("127.0.0.2", 0), connect_timeout=0.2)
         with pytest.raises(BackendError, match="no state"):
             cl.start()
-        # the server's thread may read the queued HELLOs after start() gave up (a loaded machine)
+        # every HELLO the client sent is dropped as "peer" (how many it sent in 0.2 s depends on how
+        # the machine schedules it; the server's thread may read them after start() gave up)
+        sent = cl.stats()["packets_sent"]
         deadline = time.monotonic() + 2.0
-        while srv.stats()["packets_dropped"]["peer"] < 2 and time.monotonic() < deadline:
+        while srv.stats()["packets_dropped"]["peer"] < sent and time.monotonic() < deadline:
             time.sleep(0.01)
         cl.close()
-        assert srv.stats()["packets_dropped"]["peer"] >= 2 and srv.stats()["clients"] == 0
+        assert sent >= 1 and srv.stats()["packets_dropped"]["peer"] == sent and srv.stats()["clients"] == 0
     with serving(allow=("127.0.0.0/8",), watchdog_periods=CALM) as (srv, _):
         cl = UdpBackend(srv.url, bind=("127.0.0.2", 0), watchdog_periods=CALM)
         cl.start()
@@ -543,7 +545,7 @@ def test_run_for_a_duration_and_close_holds_the_backend():
     assert srv.address[0] == "127.0.0.1" and srv.address[1] > 0 and srv.url.startswith("udp://127.0.0.1:")
     t0 = time.monotonic()
     srv.run(duration=0.2)
-    assert 0.2 <= time.monotonic() - t0 < 0.4
+    assert 0.2 <= time.monotonic() - t0 < 1.0  # it returns after its duration (not a speed test: a VM stalls)
     s = srv.stats()
     assert 97 <= s["periods"] + s["periods_skipped"] <= 101 and s["holds"] == s["periods"]  # no client: held
     assert all(tg is None for _, tg in arm.log)
