@@ -197,11 +197,13 @@ def test_arm_keys_are_all_covered():
                                    "workpiece.height_map", "tool.pad_diameter", "tool.length",
                                    "tool.vibration_2x", "path.accel", "path.step_over", "path.margin",
                                    "path.retreat",
-                                   # tests/test_normal_error.py (the numbered freeform parts) and
-                                   # tests/test_surface_estimator.py (the estimator's settings)
+                                   # tests/test_normal_error.py (the numbered freeform parts),
+                                   # tests/test_surface_estimator.py (the estimator's settings) and
+                                   # tests/test_surface_map.py (the surface learned, told the next pass)
                                    "workpiece.freeform_seed", "workpiece.estimate_force_min",
                                    "workpiece.estimate_noise_max", "workpiece.estimate_baseline",
-                                   "workpiece.estimate_rate_max", "workpiece.estimate_tau"}
+                                   "workpiece.estimate_rate_max", "workpiece.estimate_tau",
+                                   "workpiece.learn_surface", "workpiece.map_cell", "workpiece.reference_map"}
     assert arm_keys <= covered, arm_keys - covered
 
 

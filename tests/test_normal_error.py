@@ -86,7 +86,10 @@ def test_the_arm_benchmark_holds_out_freeform_parts_told_flat():
 
     held = [b for b in B.CATALOG if b.arm and b.arm.get("workpiece.freeform_seed")]
     assert {b.name for b in held} == {"freeform-1-told-flat", "freeform-2-told-flat",
-                                      "freeform-1-estimated", "freeform-2-estimated"}
-    assert all(b.told_wrong and not b.axis and b.arm["workpiece.reference"] == "flat" for b in held)
+                                      "freeform-1-estimated", "freeform-2-estimated",
+                                      "freeform-1-learned", "freeform-2-learned"}
+    # told flat, or (the *-learned rows) the surface a first pass told flat learned (tests/test_surface_map.py)
+    assert all(b.told_wrong and not b.axis and (b.arm.get("workpiece.reference") == "flat" or b.learn_from)
+               for b in held)
     # no tuning scenario is one of them (tuning runs the analytic freeform: seed 0)
     assert all(not (t.arm or {}).get("workpiece.freeform_seed") for t in B.ARM_TUNING_SET)

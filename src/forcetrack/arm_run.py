@@ -110,6 +110,7 @@ def simulate_arm(sc: Any, *, trace: bool = False, log: str | Path | None = None,
     res = RunResult(sc, out.metrics, _trace(out.rows), out.wall_time,
                     realtime=clk.realtime_note if not isinstance(clk, SimClock) else None)
     res.safety = {**out.safety, "check": check}
+    res.surface = task.surface_map
     if stop is not None:
         res.safety.setdefault("t", out.t_end)
         raise SafetyStop(str(stop), partial=res)

@@ -271,6 +271,11 @@ def _report_arm(sc: Any, res: Any, out: Path, log: Path, json_path: str | None) 
     if res.trace is not None and len(res.trace.t) > 1:
         written.append(plot_arm_run(res.trace, out / f"{sc.name}.png", title=sc.name))
     written.append(mcap_to_csv(log, out / f"{sc.name}.csv"))
+    if res.surface is not None:  # workpiece.learn_surface: the next pass can be told it
+        if res.surface.points:
+            written.append(res.surface.save(out / f"{sc.name}-surface.csv"))
+        else:
+            click.echo("no surface learned: no contact point was taken", err=True)
     for p in written:
         click.echo(f"wrote {p}", err=True)
     _write_json(json_path, "run", res.to_dict())

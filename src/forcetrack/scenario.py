@@ -173,10 +173,16 @@ class WorkpieceConfig(_Section):
                             "freeform of its scales, drawn from seed k (parts a tuning never saw)", ge=0, le=1_000_000)
     position: list[float] = _f([-0.50, -0.13, 0.20], "m", "world position of the centre of the part's top (the UR5e faces -x)")
     yaw: float = _f(0.0, "rad", "rotation of the part about world z", ge=-7.0, le=7.0)
-    reference: Literal["part", "flat", "estimated"] = _f(
+    reference: Literal["part", "flat", "estimated", "map"] = _f(
         "part", "-", "the surface the controller is told: the part, the flat plane through its centre, "
-        "or 'estimated': that plane as the start, the normal learned from the contact (estimate_normal on; "
-        "the height is the law's to track)")
+        "'estimated': that plane as the start, the normal learned from the contact (estimate_normal on; "
+        "the height is the law's to track), or 'map': the height map reference_map (a surface an earlier "
+        "pass learned: learn_surface)")
+    reference_map: str = _f("", "path", "with reference = 'map': a CSV or NPY grid of heights (m), rows along y, "
+                            "over the part's length x width (what learn_surface writes); relative to the scenario file")
+    learn_surface: bool = _f(False, "-", "arm: keep the surface the contact finds along the path as a height map, "
+                             "written beside the run's log as NAME-surface.csv (docs/surface.md)")
+    map_cell: float = _f(0.002, "m", "learn_surface: the distance between the map's nodes", ge=0.0005, le=0.05)
     estimate_normal: bool = _f(False, "-", "arm: turn the tool onto the surface normal estimated from the "
                                "contact force and the path so far, about the pad's centre (docs/surface.md); on "
                                "with reference = 'estimated'")
@@ -494,7 +500,11 @@ def scenario_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".") -> S
         sc = Scenario.model_validate(payload)
     except ValidationError as err:
         raise ScenarioError(_format_validation_error(err)) from None
-    for key, value in (("robot.model", sc.robot.model), ("workpiece.height_map", sc.workpiece.height_map)):
+    if sc.workpiece.reference == "map" and not sc.workpiece.reference_map:
+        raise ScenarioError("scenario error: workpiece.reference = 'map': needs workpiece.reference_map, the file "
+                            "of the told heights (a CSV or NPY grid, m, rows along y)")
+    for key, value in (("robot.model", sc.robot.model), ("workpiece.height_map", sc.workpiece.height_map),
+                       ("workpiece.reference_map", sc.workpiece.reference_map if sc.workpiece.reference == "map" else "")):
         if value and sc.robot.plant != "axis" and (key != "robot.model" or sc.robot.plant == "mjcf") \
                 and not sc.resolve(value).is_file():
             raise ScenarioError(f"scenario error: {key} = {value!r}: file not found at {sc.resolve(value)} "

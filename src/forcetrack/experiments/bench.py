@@ -70,6 +70,9 @@ class BenchScenario:
     arm: Mapping[str, Any] | None = None  # overrides on the UR5e example, if it runs on the arm
     axis: bool = True  # whether it runs on the 1-D axis (friction needs the arm's tangential motion)
     arm_base: str = "paper-ur5e-curved.toml"  # the arm scenario the ``arm`` overrides apply to
+    #: arm: told the surface a first pass learned (``workpiece.reference = 'map'``): the catalog row
+    #: whose ``oiac-plus`` run learns it (``workpiece.learn_surface``), once, before every law runs
+    learn_from: str = ""
 
 
 def _axis_base() -> dict[str, Any]:
@@ -147,6 +150,16 @@ CATALOG: tuple[BenchScenario, ...] = (
                     arm={"path.kind": "horizontal", "workpiece.reference": "flat", "workpiece.freeform_seed": k,
                          "workpiece.estimate_normal": True},
                     axis=False, arm_base="paper-ur5e-complex.toml") for k in (1, 2)),
+    # the same parts told the surface a first pass learned from the contact (sensing.surface_map)
+    BenchScenario("curved-told-flat-learned", "the paper's curved part, told the surface oiac-plus learned on "
+                  "curved-told-flat-estimated (workpiece.learn_surface, then workpiece.reference = 'map')", {},
+                  told_wrong=True, arm={"path.kind": "horizontal"}, axis=False,
+                  learn_from="curved-told-flat-estimated"),
+    *(BenchScenario(f"freeform-{k}-learned", f"freeform-{k}-told-flat, told the surface oiac-plus learned on "
+                    f"freeform-{k}-estimated (workpiece.learn_surface, then workpiece.reference = 'map')", {},
+                    told_wrong=True, arm={"path.kind": "horizontal", "workpiece.freeform_seed": k},
+                    axis=False, arm_base="paper-ur5e-complex.toml", learn_from=f"freeform-{k}-estimated")
+      for k in (1, 2)),
     BenchScenario("friction-0.8", "the UR5e on the curved part with Coulomb friction 0.8 between pad and part",
                   {}, arm={"path.kind": "horizontal", "environment.friction": 0.8}, axis=False),
     BenchScenario("polishing-10N", "the paper's polishing setting on the axis: F_d 10 N, K_e 8500 N/m "
@@ -467,6 +480,45 @@ def run_bench(plant: str = "axis", quick: bool = False, laws: Sequence[str] | No
     steps = {law: 0 for law in laws}
     wall = {law: 0.0 for law in laws}
     total = len(catalog) * len(laws)
+    maps = _LearnedMaps(tuned, 3.0 if quick else 12.0)
+    try:
+        _bench_rows(res, catalog, laws, plant, quick, tuned, steps, wall, total, progress, maps)
+    finally:
+        maps.close()
+    res.steps_per_second = {law: steps[law] / wall[law] for law in laws if wall[law] > 0}
+    res.wall_time = time.perf_counter() - t0
+    return res
+
+
+class _LearnedMaps:
+    """The surfaces the ``learn_from`` rows are told: each learned once by ``oiac-plus`` on its row
+    (``workpiece.learn_surface``) into a temporary folder removed when the benchmark ends."""
+
+    def __init__(self, tuned: Mapping[str, Mapping[str, Any]], duration: float) -> None:
+        self.tuned, self.duration = tuned, duration
+        self._dir: Any = None
+        self._paths: dict[str, str] = {}
+
+    def path(self, name: str) -> str:
+        if name not in self._paths:
+            import tempfile
+
+            if self._dir is None:
+                self._dir = tempfile.TemporaryDirectory(prefix="forcetrack-bench-")
+            bs = {b.name: b for b in CATALOG}[name]
+            sc = arm_scenario(bs, "oiac-plus", self.tuned.get("oiac-plus", {}), self.duration)
+            r, _ = arm_run(sc.with_overrides({"workpiece.learn_surface": True}))
+            self._paths[name] = str(r.surface.save(Path(self._dir.name) / f"{name}-surface.csv"))
+        return self._paths[name]
+
+    def close(self) -> None:
+        if self._dir is not None:
+            self._dir.cleanup()
+
+
+def _bench_rows(res: BenchResult, catalog: Sequence[BenchScenario], laws: Sequence[str], plant: str, quick: bool,
+                tuned: Mapping[str, Mapping[str, Any]], steps: dict[str, int], wall: dict[str, float], total: int,
+                progress: Callable[[float, str], None] | None, maps: _LearnedMaps) -> None:
     k = 0
     for bs in catalog:
         for law in laws:
@@ -481,6 +533,9 @@ def run_bench(plant: str = "axis", quick: bool = False, laws: Sequence[str] | No
                 m = {key: to_json_value(np.mean(v)) for key, v in b.metrics.items()}
             else:
                 sc = arm_scenario(bs, law, params, 3.0 if quick else 12.0)
+                if bs.learn_from:  # told the surface oiac-plus learned on that row
+                    sc = sc.with_overrides({"workpiece.reference": "map",
+                                            "workpiece.reference_map": maps.path(bs.learn_from)})
                 reps = 1
                 r, stop = arm_run(sc)
                 wall[law] += r.wall_time
@@ -497,9 +552,6 @@ def run_bench(plant: str = "axis", quick: bool = False, laws: Sequence[str] | No
             k += 1
             if progress:
                 progress(k / total, f"{bs.name} / {law}")
-    res.steps_per_second = {law: steps[law] / wall[law] for law in laws if wall[law] > 0}
-    res.wall_time = time.perf_counter() - t0
-    return res
 
 
 def _fmt(v: Any, nd: int = 3) -> str:

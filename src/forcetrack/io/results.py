@@ -62,6 +62,8 @@ class RunResult:
     safety: dict[str, Any] | None = None
     #: a real-time run: what the scheduler granted, one line (e.g. "SCHED_FIFO priority 80")
     realtime: str | None = None
+    #: an arm run with ``workpiece.learn_surface``: the ``sensing.surface_map.SurfaceMap`` it learned
+    surface: Any = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (docs/json.md): ``scenario`` (its name), ``metrics``, ``wall_time`` (s) and
@@ -74,4 +76,6 @@ class RunResult:
             out["safety"] = self.safety
         if self.realtime is not None:
             out["realtime"] = self.realtime
+        if self.surface is not None:
+            out["surface"] = self.surface.summary()
         return out

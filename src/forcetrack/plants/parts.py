@@ -186,18 +186,19 @@ class Part:
         return math.inf if abs(k) < 1e-9 else 1.0 / k
 
 
-def load_height_map(path: str | Path) -> np.ndarray:
-    """A height map (m) from a CSV (comma separated, '#' comments) or NPY file: rows along y."""
+def load_height_map(path: str | Path, key: str = "workpiece.height_map") -> np.ndarray:
+    """A height map (m) from a CSV (comma separated, '#' comments) or NPY file: rows along y
+    (``key``: the scenario key named in an error)."""
     p = Path(path)
     if not p.is_file():
-        raise ScenarioError(f"scenario error: workpiece.height_map = {str(path)!r}: file not found")
+        raise ScenarioError(f"scenario error: {key} = {str(path)!r}: file not found")
     try:
         hm = np.load(p) if p.suffix.lower() == ".npy" else np.loadtxt(p, delimiter=",", comments="#", ndmin=2)
     except (OSError, ValueError) as exc:
-        raise ScenarioError(f"scenario error: workpiece.height_map = {str(path)!r}: unreadable: {exc}") from None
+        raise ScenarioError(f"scenario error: {key} = {str(path)!r}: unreadable: {exc}") from None
     hm = np.asarray(hm, float)
     if hm.ndim != 2 or min(hm.shape) < 3 or not np.all(np.isfinite(hm)):
-        raise ScenarioError(f"scenario error: workpiece.height_map = {str(path)!r}: needs a finite 2-D grid "
+        raise ScenarioError(f"scenario error: {key} = {str(path)!r}: needs a finite 2-D grid "
                             f"of at least 3 x 3 heights in m, got shape {hm.shape}")
     return hm
 

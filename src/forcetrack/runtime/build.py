@@ -38,6 +38,8 @@ def make_part(sc: Any, told: bool = False) -> Part:
     kind = w.kind
     if told and w.reference in ("flat", "estimated"):
         kind, hm = "flat", None
+    elif told and w.reference == "map":  # the heights an earlier pass learned (sensing.surface_map)
+        kind, hm = "complex", load_height_map(sc.resolve(w.reference_map), "workpiece.reference_map")
     terms = freeform_terms(w.freeform_seed) if (kind == "complex" and w.freeform_seed) else None
     return Part(kind, w.length, w.width, tuple(w.position), w.yaw, w.radius, w.amplitude, hm, terms)
 
@@ -67,6 +69,11 @@ def make_task(sc: Any, part: Part | None = None, truth: bool | None = None) -> P
                                      tau=w.estimate_tau, rate_max=math.radians(w.estimate_rate_max),
                                      K_e=sc.controller.K_e_nominal, Ts=sc.run.Ts)
         task.use_estimator(NormalEstimator(settings, task.frame(0.0)[1]), 0.5 * sc.tool.pad_diameter)
+    if w.learn_surface:
+        from ..sensing.surface_map import SurfaceMap
+
+        task.learn_surface(SurfaceMap(told, w.map_cell, sc.controller.K_e_nominal, 0.5 * sc.tool.pad_diameter,
+                                      w.estimate_force_min * sc.controller.F_d, w.estimate_baseline))
     return task
 
 

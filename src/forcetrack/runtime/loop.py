@@ -167,8 +167,9 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
     # the tool's angle off the real normal in the track phase (simulation: the backend knows its part)
     normal_err = getattr(backend, "true_normal_error", None) if ctl.shape == () else None
     normal_max = -math.inf
-    # the task's surface estimator, if it has one (``task.polishing.PolishingTask.observe``)
-    observe = task.observe if getattr(task, "estimator", None) is not None else None
+    # the task's surface estimator or map, if it has one (``task.polishing.PolishingTask.observe``)
+    observe = task.observe if (getattr(task, "estimator", None) is not None
+                               or getattr(task, "surface_map", None) is not None) else None
     planned = max(task.planned_duration(ctl.duration), Ts)
     every = max(max_steps // 50, 1)
 

@@ -88,6 +88,8 @@ class PolishingTask:
         #: ``sensing.surface.NormalEstimator`` or None (:meth:`use_estimator`): with one,
         #: :meth:`observe` learns the normal from the contact and the tool stands on it
         self.estimator: Any = None
+        #: ``sensing.surface_map.SurfaceMap`` or None (:meth:`learn_surface`): the surface learned
+        self.surface_map: Any = None
         self.pad_radius = 0.0
         self._n_est: Any = None  # the estimated normal the tool stands on (None: the told one)
         self._up: Any = None  # the tool's measured "up", last observed
@@ -120,35 +122,50 @@ class PolishingTask:
         return out
 
     def observe(self, st: Any, phase: int, F: float, tau: float) -> None:
-        """With an estimator, one period of the robot's state ``st``, the phase's index in
-        ``PHASES``, the tared force along the tool axis ``F`` (N) and the path time ``tau`` (s):
-        in the dwell and the track the estimator learns the normal from the contact; elsewhere the
-        told normal holds. Without an estimator the loop does not call it."""
+        """With an estimator or a surface map, one period of the robot's state ``st``, the phase's
+        index in ``PHASES``, the tared force along the tool axis ``F`` (N) and the path time ``tau``
+        (s): in the dwell and the track the estimator learns the normal from the contact and the map
+        takes the contact point; elsewhere the told normal holds. Without either the loop does not
+        call it."""
         est = self.estimator
         if phase != _DWELL and phase != _TRACK:
-            if phase != _RETREAT:  # before contact: the told normal (the retreat keeps the last estimate)
+            if phase != _RETREAT and est is not None:  # before contact: the told normal (the retreat keeps the last estimate)
                 self._n_est = None
                 self._s_path = 0.0
                 est.reset_path()
+            if self.surface_map is not None:
+                self.surface_map.new_pass()
             return
         x, y, vx, vy, _ = self.path.at(tau)
-        self._s_path += math.sqrt(vx * vx + vy * vy) * est.s.Ts  # the plan's travel, m
         told = self.told
         _, nl = told.height_normal(x, y)
         n_told = told.dir_to_world(nl)
-        feed = told.dir_to_world((vx, vy, 0.0))
-        k = math.sqrt(feed[0] ** 2 + feed[1] ** 2 + feed[2] ** 2)
-        feed = (feed[0] / k, feed[1] / k, feed[2] / k) if k > 0.0 else (0.0, 0.0, 0.0)
-        w = st.wrench
         a = _axis(st.tcp_quat)
-        self._up = (-a[0], -a[1], -a[2])  # the tool's measured "up" (along_normal's pad centre)
+        self._up = up = (-a[0], -a[1], -a[2])  # the tool's measured "up" (along_normal's pad centre)
+        w = st.wrench
         f = (float(w[0]), float(w[1]), float(w[2]))
         raw = -(a[0] * f[0] + a[1] * f[1] + a[2] * f[2])  # the axial force before the tare
         z = raw - F  # the tare, along the tool axis
         f = (f[0] + z * a[0], f[1] + z * a[1], f[2] + z * a[2])
-        n = est.update(st.tcp_pos, f, F, feed, n_told, self._s_path)
-        # until the estimator has had a normal, the told one, on the told paths (the same run)
-        self._n_est = n if est.updates else None
+        if est is not None:
+            self._s_path += math.sqrt(vx * vx + vy * vy) * est.s.Ts  # the plan's travel, m
+            feed = told.dir_to_world((vx, vy, 0.0))
+            k = math.sqrt(feed[0] ** 2 + feed[1] ** 2 + feed[2] ** 2)
+            feed = (feed[0] / k, feed[1] / k, feed[2] / k) if k > 0.0 else (0.0, 0.0, 0.0)
+            n = est.update(st.tcp_pos, f, F, feed, n_told, self._s_path)
+            # until the estimator has had a normal, the told one, on the told paths (the same run)
+            self._n_est = n if est.updates else None
+        smap = self.surface_map
+        if smap is not None:  # the contact point, on the normal the tool stands on
+            n_est = self._n_est
+            smap.add(st.tcp_pos, up, n_told if n_est is None else n_est, F, f)
+
+    def learn_surface(self, surface_map: Any) -> None:
+        """Keep the surface the contact finds along the path in ``surface_map``
+        (``sensing.surface_map.SurfaceMap``): each period in the dwell and the track, the contact
+        point under the pad's centre along the normal the tool stands on (the estimated one, with an
+        estimator; else the told one). The run is the same with it as without."""
+        self.surface_map = surface_map
 
     def use_estimator(self, estimator: Any, pad_radius: float) -> None:
         """Learn the normal from the contact (``sensing.surface.NormalEstimator``) and stand the
