@@ -96,7 +96,9 @@ def test_on_a_freeform_part_told_flat_the_tool_stands_on_the_normal_and_the_forc
     for key in ("force_error_rms", "force_error_max", "normal_error_max"):
         assert never[key] == flat[key], key
     same = ft.simulate(_freeform(**{"workpiece.reference": "estimated"})).metrics
-    assert same["force_error_rms"] == est["force_error_rms"]  # 'estimated': the flat start, the estimator on
+    # 'estimated': the flat start, the estimator on, the told surface moved to the contact (the same
+    # TCP targets: the force the same but for round-off)
+    assert same["force_error_rms"] == pytest.approx(est["force_error_rms"], rel=1e-6)
 
 
 def test_the_scenarios_keys_set_the_estimator_and_the_pad():

@@ -252,3 +252,53 @@ def test_dwell_min_is_what_identification_needs():
     for k in range(DWELL_MIN - 1):
         _press(m, 0.0, 6.0 + 0.1 * k, v=0.0)
     assert m.stiffness()[1].startswith("nominal (fewer than")
+
+
+# -- reference = 'estimated': the told surface moved to the approach's contact point -------------
+def _task_run(extra):
+    """(task, metrics) of a short run of the curved part told flat, with the pieces the CLI uses."""
+    from forcetrack.backends.mujoco_arm import MujocoArm
+    from dataclasses import replace
+
+    from forcetrack.runtime.build import control_spec, make_task, mujoco_config, safety_limits
+    from forcetrack.runtime.loop import run_task
+
+    sc = ft.load_scenario("paper-ur5e-curved", {"path.kind": "horizontal", "run.duration": 3.0,
+                                                "controller.law": "admittance", **extra})
+    task = make_task(sc)
+    ctl = replace(control_spec(sc), safety=safety_limits(sc, task))
+    out = run_task(MujocoArm(mujoco_config(sc, task)), task, ctl)
+    return task, {**out.metrics, "clamps": out.safety["clamps"]}
+
+
+def test_rebase_moves_the_told_surface_and_the_same_command_is_the_same_pose():
+    from forcetrack.runtime.build import make_task
+
+    task = make_task(ft.load_scenario("paper-ur5e-curved", {"workpiece.reference": "estimated"}))
+    assert task.rebase_K == ft.load_scenario("paper-ur5e-curved").controller.K_e_nominal
+    p, n = task.frame(0.0)
+    before = task.target(p, n, 0.004)
+    X_s = task.rebase(0.006, 3.0)  # the tool 6 mm past the told surface, 3 N read
+    assert X_s == pytest.approx(0.006 - 3.0 / task.rebase_K, abs=1e-15) and task.contact_shift == X_s
+    p2, n2 = task.frame(0.0)
+    assert n2 == n and np.allclose(np.subtract(p2, p), -X_s * np.asarray(n), atol=1e-15)
+    after = task.target(p2, n2, 0.004 - X_s)  # the same command, counted from the moved surface
+    assert np.allclose(after.pos, before.pos, atol=1e-15) and np.array_equal(after.quat, before.quat)
+    told = make_task(ft.load_scenario("paper-ur5e-curved", {"workpiece.reference": "flat"}))
+    assert told.rebase_K is None and told.rebase(0.006, 3.0) == 0.0 and told.frame(0.0) == told.frame(0.0)
+
+
+def test_estimated_starts_from_the_contact_point_wherever_the_plane_was_told():
+    """Told flat, the curved part's start lies below the plane: the contact is found there; told 5 mm
+    higher, 5 mm further; the force as without the move (the laws act on the force) and no clamp at
+    the move (the supervisor's bounds count from the moved surface)."""
+    t0, m0 = _task_run({"workpiece.reference": "estimated"})
+    t5, m5 = _task_run({"workpiece.reference": "estimated", "workpiece.reference_offset": 0.005})
+    assert 0.004 < t0.contact_shift < 0.012  # the curved part's start below the told plane, m
+    assert t5.contact_shift - t0.contact_shift == pytest.approx(0.005, abs=2e-4)
+    f5, mf5 = _task_run({"workpiece.reference": "flat", "workpiece.estimate_normal": True,
+                         "workpiece.reference_offset": 0.005})
+    assert f5.contact_shift == 0.0
+    assert m5["force_error_rms"] == pytest.approx(mf5["force_error_rms"], rel=0.02)
+    assert m5["force_error_max"] == pytest.approx(mf5["force_error_max"], rel=0.02)
+    assert m0["clamps"] == m5["clamps"] == mf5["clamps"]

@@ -175,8 +175,8 @@ class WorkpieceConfig(_Section):
     yaw: float = _f(0.0, "rad", "rotation of the part about world z", ge=-7.0, le=7.0)
     reference: Literal["part", "flat", "estimated", "map"] = _f(
         "part", "-", "the surface the controller is told: the part, the flat plane through its centre, "
-        "'estimated': that plane as the start, the normal learned from the contact (estimate_normal on; "
-        "the height is the law's to track), or 'map': the height map reference_map (a surface an earlier "
+        "'estimated': that plane as the start, moved at the approach's touch to the contact point, the normal "
+        "learned from the contact (estimate_normal on), or 'map': the height map reference_map (a surface an earlier "
         "pass learned: learn_surface)")
     reference_map: str = _f("", "path", "with reference = 'map': a CSV or NPY grid of heights (m), rows along y, "
                             "over the part's length x width (what learn_surface writes); relative to the scenario file")

@@ -69,6 +69,8 @@ def make_task(sc: Any, part: Part | None = None, truth: bool | None = None) -> P
                                      tau=w.estimate_tau, rate_max=math.radians(w.estimate_rate_max),
                                      K_e=sc.controller.K_e_nominal, Ts=sc.run.Ts)
         task.use_estimator(NormalEstimator(settings, task.frame(0.0)[1]), 0.5 * sc.tool.pad_diameter)
+    if w.reference == "estimated" and not truth:  # no height told: the approach's contact point is the surface
+        task.rebase_at_contact(sc.controller.K_e_nominal)
     if w.learn_surface:
         from ..sensing.surface_map import SurfaceMap
 

@@ -170,6 +170,8 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
     # the task's surface estimator or map, if it has one (``task.polishing.PolishingTask.observe``)
     observe = task.observe if (getattr(task, "estimator", None) is not None
                                or getattr(task, "surface_map", None) is not None) else None
+    # a task that starts from the approach's contact point (``PolishingTask.rebase_at_contact``)
+    rebase = task.rebase if getattr(task, "rebase_K", None) is not None and ctl.shape == () else None
     planned = max(task.planned_duration(ctl.duration), Ts)
     every = max(max_steps // 50, 1)
 
@@ -269,6 +271,11 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
             elif phase == APPROACH:
                 X_cmd += step_app
                 if F_ctrl >= threshold or t_phase >= approach_limit:
+                    if rebase is not None and F_ctrl >= threshold:  # the told surface to the contact
+                        X_s = rebase(X_a, F_ctrl)
+                        X_cmd, X_a = X_cmd - X_s, X_a - X_s
+                        if guard:
+                            sup.rebase(X_s)
                     state = law.init(p, X_cmd, ref)._replace(Xdot_t=v_app)
                     phase, t_phase = DWELL, 0.0
             elif phase == DWELL:

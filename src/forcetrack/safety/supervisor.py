@@ -325,6 +325,15 @@ class Supervisor:
         """A command the task made itself (the approach, a retreat): the history for the bounds."""
         self._X2, self._X1 = (self._X1 if self._X1 == self._X1 else X), X
 
+    def rebase(self, X_s: float) -> None:
+        """The told surface moved X_s (m) into the part (``task.polishing.PolishingTask.rebase``):
+        the commands sent so far, counted from the new surface (the same TCP targets, so no jump
+        in the bounds on the command's speed and acceleration)."""
+        if self._X1 == self._X1:
+            self._X1 -= X_s
+        if self._X2 == self._X2:
+            self._X2 -= X_s
+
     def target(self, t: float, pos: Any) -> None:
         """The TCP target position (m, base frame): its speed and the workspace box."""
         p = pos.tolist() if type(pos) is _ndarray or hasattr(pos, "tolist") else [float(v) for v in pos]

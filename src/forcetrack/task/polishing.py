@@ -91,6 +91,11 @@ class PolishingTask:
         #: ``sensing.surface_map.SurfaceMap`` or None (:meth:`learn_surface`): the surface learned
         self.surface_map: Any = None
         self.pad_radius = 0.0
+        #: K_e (N/m) the told surface is moved to the approach's contact point with
+        #: (:meth:`rebase_at_contact`); None: the told surface stays where it was told
+        self.rebase_K: float | None = None
+        #: how far the told surface moved at the contact (m, into the part; 0.0: it did not)
+        self.contact_shift = 0.0
         self._n_est: Any = None  # the estimated normal the tool stands on (None: the told one)
         self._up: Any = None  # the tool's measured "up", last observed
         self._s_path = 0.0  # m travelled along the path in contact (the estimator's chord)
@@ -159,6 +164,28 @@ class PolishingTask:
         if smap is not None:  # the contact point, on the normal the tool stands on
             n_est = self._n_est
             smap.add(st.tcp_pos, up, n_told if n_est is None else n_est, F, f)
+
+    def rebase_at_contact(self, K_e: float) -> None:
+        """Start from the approach's contact point (``workpiece.reference = 'estimated'``): when
+        the guarded approach touches, the told surface moves along its normal to where the contact
+        is, so that the law's X_e = 0 is the real surface there, not the told one's height. The
+        contact point is the tool's position along the normal less the penetration of the force
+        read at the touch, F / ``K_e`` (N/m, the law's nominal stiffness)."""
+        self.rebase_K = float(K_e)
+
+    def rebase(self, X_a: float, F: float) -> float:
+        """Move the told surface to the contact (:meth:`rebase_at_contact`), given the tool's position
+        X_a (m, along the normal from the told surface, into the part) and the force F (N) read at
+        the touch. Returns the shift X_s = X_a - F / K_e (m, into the part): a command X along the
+        normal from the old surface is X - X_s from the new one."""
+        K = self.rebase_K
+        if K is None:
+            return 0.0
+        X_s = float(X_a) - float(F) / K
+        self.offset -= X_s
+        self.contact_shift += X_s
+        self._last = (math.nan, None)  # frame()'s cache: the surface moved
+        return X_s
 
     def learn_surface(self, surface_map: Any) -> None:
         """Keep the surface the contact finds along the path in ``surface_map``
