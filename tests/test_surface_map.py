@@ -204,6 +204,41 @@ def test_a_second_pass_told_the_learned_surface_tracks_as_told_the_part(tmp_path
     assert r2.metrics["normal_error_max"] < 0.5 * r1.metrics["normal_error_max"]
 
 
+def test_the_learning_pass_runs_past_the_paths_start_and_the_next_pass_tracks_as_the_oracle(monkeypatch):
+    """freeform-2 (held out): learned over the row's own path, the map is extrapolated where the next
+    pass, standing on the normal, first touches (the first pass's pad touched 4.6 mm ahead of its
+    centre); learned over a path B.LEARN_LEAD longer at each end (the bench's _LearnedMaps), the
+    next pass is within issue 13's 1.2x the oracle's RMS and 2x its max."""
+    tuned = B.load_tuned("ur5e")
+    cat = {b.name: b for b in B.CATALOG}
+    margins = []
+    run = B.arm_run
+
+    def spy(sc):
+        margins.append(sc.path.margin)
+        return run(sc)
+
+    monkeypatch.setattr(B, "arm_run", spy)
+    maps = B._LearnedMaps(tuned, 12.0)
+    try:
+        lead = maps.path("freeform-2-estimated")
+        row = cat["freeform-2-learned"]
+        base = B.arm_scenario(row, "oiac-plus", tuned["oiac-plus"], 12.0)
+        assert margins == [pytest.approx(base.path.margin - B.LEARN_LEAD)]
+        r0, _ = run(B.arm_scenario(cat["freeform-2-estimated"], "oiac-plus", tuned["oiac-plus"], 12.0)
+                    .with_overrides({"workpiece.learn_surface": True}))
+        own = maps.path("freeform-2-estimated").replace(".csv", "-own.csv")
+        r0.surface.save(own)
+        told = {p: run(base.with_overrides({"workpiece.reference": "map", "workpiece.reference_map": p}))[0].metrics
+                for p in (lead, own)}
+    finally:
+        maps.close()
+    oracle = run(B.arm_scenario(row, "oracle", tuned["oracle"], 12.0))[0].metrics
+    assert told[lead]["force_error_rms"] < 0.6 * told[own]["force_error_rms"], told
+    assert told[lead]["force_error_rms"] <= 1.2 * oracle["force_error_rms"], (told[lead], oracle)
+    assert told[lead]["force_error_max"] <= 2.0 * oracle["force_error_max"], (told[lead], oracle)
+
+
 def test_reference_map_needs_its_file_and_says_so_in_one_line(tmp_path):
     with pytest.raises(ScenarioError, match=r"workpiece.reference = 'map': needs workpiece.reference_map"):
         _arm({"workpiece.reference": "map"})
@@ -302,3 +337,45 @@ def test_estimated_starts_from_the_contact_point_wherever_the_plane_was_told():
     assert m5["force_error_rms"] == pytest.approx(mf5["force_error_rms"], rel=0.02)
     assert m5["force_error_max"] == pytest.approx(mf5["force_error_max"], rel=0.02)
     assert m0["clamps"] == m5["clamps"] == mf5["clamps"]
+
+
+# -- on other backends: the estimator and the map see only the robot's state --------------------
+_EST = {"workpiece.reference": "estimated", "workpiece.learn_surface": True}
+
+
+def test_a_replayed_run_estimates_and_learns_as_the_recorded_one(tmp_path):
+    """The replay backend (a logged run played back as the robot: no MuJoCo behind it): the tool's
+    targets, which the estimated normal turns, and the learned surface are the recorded run's."""
+    from forcetrack.arm_run import simulate_arm
+    from forcetrack.backends.replay import ReplayBackend
+
+    sc = _arm(_EST)
+    log = tmp_path / "run.mcap"
+    rec = simulate_arm(sc, log=log, trace=True)
+    res = simulate_arm(sc, backend=ReplayBackend(log), trace=True)
+    assert rec.surface.points > 500 and res.surface.points == rec.surface.points
+    assert np.array_equal(res.trace.X_t, rec.trace.X_t)
+    assert np.array_equal(res.surface.heights(), rec.surface.heights())
+    assert res.surface.stiffness() == rec.surface.stiffness()
+
+
+def test_a_ur_through_ur_rtde_estimates_and_learns():
+    """A UR (URBackend over ur_rtde's API; here the stand-in around the simulated arm): the wrench from
+    getActualTCPForce, zeroed before contact, the poses through servoL. The estimate turns the tool
+    and the map learns the part as in-process, to within the reading's own differences."""
+    from forcetrack.arm_run import make_backend, simulate_arm
+    from forcetrack.backends.ur_rtde import URBackend, URConfig
+    from forcetrack.backends.ur_standin import URStandIn
+
+    sc = _arm(_EST)
+    sim = simulate_arm(sc)
+    s = URStandIn(make_backend(sc))
+    cfg = URConfig(host="standin", frequency=1.0 / sc.run.Ts)
+    ur = simulate_arm(sc, backend=URBackend(cfg, s.control_interface(cfg.host, cfg.frequency),
+                                            s.receive_interface(cfg.host, cfg.frequency)))
+    assert not ur.safety["stopped"] and ur.surface.points > 500
+    seen = sim.surface.visited & ur.surface.visited
+    assert seen.sum() > 0.8 * sim.surface.visited.sum()
+    dh = np.abs(sim.surface.heights()[seen] - ur.surface.heights()[seen])
+    assert np.max(dh) < 2e-5, np.max(dh)  # m (measured: 5 um)
+    assert ur.metrics["force_error_rms"] == pytest.approx(sim.metrics["force_error_rms"], rel=0.2)

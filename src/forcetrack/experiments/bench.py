@@ -152,11 +152,13 @@ CATALOG: tuple[BenchScenario, ...] = (
                     axis=False, arm_base="paper-ur5e-complex.toml") for k in (1, 2)),
     # the same parts told the surface a first pass learned from the contact (sensing.surface_map)
     BenchScenario("curved-told-flat-learned", "the paper's curved part, told the surface oiac-plus learned on "
-                  "curved-told-flat-estimated (workpiece.learn_surface, then workpiece.reference = 'map')", {},
+                  "curved-told-flat-estimated, its path 8 mm longer at each end (workpiece.learn_surface, then "
+                  "workpiece.reference = 'map')", {},
                   told_wrong=True, arm={"path.kind": "horizontal"}, axis=False,
                   learn_from="curved-told-flat-estimated"),
     *(BenchScenario(f"freeform-{k}-learned", f"freeform-{k}-told-flat, told the surface oiac-plus learned on "
-                    f"freeform-{k}-estimated (workpiece.learn_surface, then workpiece.reference = 'map')", {},
+                    f"freeform-{k}-estimated, its path 8 mm longer at each end (workpiece.learn_surface, then "
+                    "workpiece.reference = 'map')", {},
                     told_wrong=True, arm={"path.kind": "horizontal", "workpiece.freeform_seed": k},
                     axis=False, arm_base="paper-ur5e-complex.toml", learn_from=f"freeform-{k}-estimated")
       for k in (1, 2)),
@@ -490,9 +492,17 @@ def run_bench(plant: str = "axis", quick: bool = False, laws: Sequence[str] | No
     return res
 
 
+#: m the pass that learns a ``learn_from`` row's surface runs past each end of the row's path
+#: (its ``path.margin`` less this). Started off the normal by theta, a pad of radius r touches
+#: r sin(theta) ahead of its centre (4.6 mm on freeform-2). The next pass, standing on the normal,
+#: touches under its centre, so it needs the surface from its path's very start (docs/surface.md).
+LEARN_LEAD = 0.008
+
+
 class _LearnedMaps:
     """The surfaces the ``learn_from`` rows are told: each learned once by ``oiac-plus`` on its row
-    (``workpiece.learn_surface``) into a temporary folder removed when the benchmark ends."""
+    (``workpiece.learn_surface``), over that row's path run ``LEARN_LEAD`` past each end, into a
+    temporary folder removed when the benchmark ends."""
 
     def __init__(self, tuned: Mapping[str, Mapping[str, Any]], duration: float) -> None:
         self.tuned, self.duration = tuned, duration
@@ -507,7 +517,8 @@ class _LearnedMaps:
                 self._dir = tempfile.TemporaryDirectory(prefix="forcetrack-bench-")
             bs = {b.name: b for b in CATALOG}[name]
             sc = arm_scenario(bs, "oiac-plus", self.tuned.get("oiac-plus", {}), self.duration)
-            r, _ = arm_run(sc.with_overrides({"workpiece.learn_surface": True}))
+            r, _ = arm_run(sc.with_overrides({"workpiece.learn_surface": True,
+                                              "path.margin": max(sc.path.margin - LEARN_LEAD, 0.0)}))
             self._paths[name] = str(r.surface.save(Path(self._dir.name) / f"{name}-surface.csv"))
         return self._paths[name]
 
