@@ -193,3 +193,40 @@ def test_packet_loss_on_the_link_keeps_tracking():
     assert res.metrics["force_error_max"] <= 2.0, res.metrics
     assert res.metrics["force_true_max"] is None or res.metrics["force_true_max"] < 1.2 * 25.0
     assert not res.safety["stopped"] and "served:" in err
+
+
+def test_over_udp_the_estimator_turns_the_tool_and_the_map_learns_the_part(tmp_path):
+    """workpiece.reference = 'estimated' and learn_surface on the client of `forcetrack serve` (the
+    curved part told flat, 3 s in real time): the run ends normally and writes the surface it
+    learned from the states over the link; along the stretch the tool covered, the map is close to
+    the part (measured: 0.09-0.12 mm off; in-process 0.06 mm; the part's heights there span 3 mm)."""
+    from forcetrack.plants.parts import load_height_map
+    from forcetrack.runtime.build import make_part
+
+    est = ["--set", "workpiece.reference=estimated", "--set", "workpiece.learn_surface=true"]
+    calm = ["--set", "robot.watchdog_periods=50"]
+    server = Server(*calm, duration=60.0)
+    out = tmp_path / "udp"
+    try:
+        r = subprocess.run([sys.executable, "-m", "forcetrack", "run", "paper-ur5e-curved", *SETS, *est, *calm,
+                            "--robot", server.url, "--no-live", "--out", str(out)],
+                           capture_output=True, text=True, timeout=120)
+    finally:
+        server.stop()
+    assert r.returncode == 0, r.stderr
+    udp = load_height_map(out / "paper-ur5e-curved-surface.csv")
+    sc = ft.load_scenario("paper-ur5e-curved", {**OV, "workpiece.reference": "estimated", "workpiece.learn_surface": True})
+    sim = simulate_arm(sc)
+    part = make_part(sc)
+    log = read_log(out / "paper-ur5e-curved.mcap")
+    x = np.asarray(log["tcp_pos"])[np.asarray(log["phase"]) == 3, 0] - part.position[0]  # the part's frame (yaw 0)
+    xs, ys = sim.surface.grid()
+    j = int(np.argmax(sim.surface.visited.sum(axis=1)))  # the path's line
+    # covered over the link, less a chord at each end (the start's first points: docs/surface.md)
+    on = (xs >= x.min() + 0.004) & (xs <= x.max() - 0.004)
+    assert on.sum() >= 5 and sim.surface.visited[j, on].all()
+    true = np.array([part.surface(v, ys[j])[0] for v in xs[on]])
+    assert np.max(np.abs(sim.surface.heights()[j, on] - true)) < 1.5e-4  # m
+    # over the link the dwell's force history differs (late commands wait a period), so does the
+    # stiffness identified there, and the heights with it by F (1/K - 1/K'): a wider bound
+    assert np.max(np.abs(udp[j, on] - true)) < 2.5e-4  # m
