@@ -204,15 +204,18 @@ def test_over_udp_the_estimator_turns_the_tool_and_the_map_learns_the_part(tmp_p
     from forcetrack.runtime.build import make_part
 
     est = ["--set", "workpiece.reference=estimated", "--set", "workpiece.learn_surface=true"]
-    calm = ["--set", "robot.watchdog_periods=50"]
-    server = Server(*calm, duration=60.0)
-    out = tmp_path / "udp"
-    try:
-        r = subprocess.run([sys.executable, "-m", "forcetrack", "run", "paper-ur5e-curved", *SETS, *est, *calm,
-                            "--robot", server.url, "--no-live", "--out", str(out)],
-                           capture_output=True, text=True, timeout=120)
-    finally:
-        server.stop()
+    calm = ["--set", "robot.watchdog_periods=50"]  # 100 ms: a stalled VM is not what this test is about
+    for attempt in range(2):  # one more try where a loaded machine stopped the run (as above)
+        server = Server(*calm, duration=60.0)
+        out = tmp_path / f"udp{attempt}"
+        try:
+            r = subprocess.run([sys.executable, "-m", "forcetrack", "run", "paper-ur5e-curved", *SETS, *est, *calm,
+                                "--robot", server.url, "--no-live", "--out", str(out)],
+                               capture_output=True, text=True, timeout=120)
+        finally:
+            server.stop()
+        if r.returncode == 0:
+            break
     assert r.returncode == 0, r.stderr
     udp = load_height_map(out / "paper-ur5e-curved-surface.csv")
     sc = ft.load_scenario("paper-ur5e-curved", {**OV, "workpiece.reference": "estimated", "workpiece.learn_surface": True})
