@@ -88,9 +88,16 @@ def test_on_a_freeform_part_told_flat_the_tool_stands_on_the_normal_and_the_forc
     """Held out (workpiece.freeform_seed = 1), told flat, the paper's noise and vibration: standing
     the tool on the estimated normal cuts its angle off the real normal and the force error; with
     an estimator that never has a normal (F_min above any force) the run is the told-flat one."""
-    flat = ft.simulate(_freeform()).metrics
-    est = ft.simulate(_freeform(**{"workpiece.estimate_normal": True})).metrics
-    never = ft.simulate(_freeform(**{"workpiece.estimate_normal": True, "workpiece.estimate_force_min": 2.0})).metrics
+    r_flat = ft.simulate(_freeform())
+    r_est = ft.simulate(_freeform(**{"workpiece.estimate_normal": True}))
+    r_never = ft.simulate(_freeform(**{"workpiece.estimate_normal": True, "workpiece.estimate_force_min": 2.0}))
+    flat, est, never = r_flat.metrics, r_est.metrics, r_never.metrics
+    # the run says what the estimate did (the JSON's "estimate"): updated, or refused and why
+    assert r_flat.estimate is None and "estimate" not in r_flat.to_dict()
+    e = r_est.to_dict()["estimate"]
+    assert e["normal"]["updates"] > 1000 and e["contact_shift"] is None  # told flat: no move at the touch
+    n = r_never.estimate["normal"]
+    assert n["updates"] == 0 and n["refusals"] > 1000 and n["last_refusal"].startswith("contact too light")
     assert est["normal_error_max"] < 0.8 * flat["normal_error_max"]
     assert est["force_error_rms"] < 0.6 * flat["force_error_rms"]
     for key in ("force_error_rms", "force_error_max", "normal_error_max"):
@@ -117,3 +124,27 @@ def test_the_scenarios_keys_set_the_estimator_and_the_pad():
     assert make_task(sc.with_overrides({"workpiece.estimate_normal": False,
                                         "workpiece.reference": "estimated"})).estimator is not None
     assert make_task(sc.with_overrides({"controller.law": "oracle"})).estimator is None  # told the truth
+
+
+def test_the_cli_says_the_estimators_refusals_in_one_line(tmp_path, capsys):
+    import json
+
+    from forcetrack.cli import main
+
+    args = ["run", "--workpiece", "complex", "--set", "path.kind=horizontal", "--set", "run.duration=3",
+            "--set", "workpiece.reference=estimated", "--out", str(tmp_path), "--json", str(tmp_path / "r.json")]
+    assert main([*args, "--set", "workpiece.estimate_force_min=2.0"]) == 0
+    err = capsys.readouterr().err
+    line = [ln for ln in err.splitlines() if ln.startswith("surface estimate: refused")]
+    assert len(line) == 1 and "the told normal held there (last: contact too light" in line[0], err
+    est = json.loads((tmp_path / "r.json").read_text())["estimate"]
+    assert est["normal"]["refusals"] > 0 and 0.0 < est["contact_shift"] < 0.02
+    assert f"refused {est['normal']['refusals']} period(s)" in line[0]
+    assert main(args) == 0  # estimating: the line says as many refusals as the JSON, none: no line
+    err = capsys.readouterr().err
+    est = json.loads((tmp_path / "r.json").read_text())["estimate"]["normal"]
+    assert est["updates"] > 0
+    said = [ln for ln in err.splitlines() if ln.startswith("surface estimate")]
+    assert said == ([] if est["refusals"] == 0 else [
+        f"surface estimate: refused {est['refusals']} period(s) in contact, the told normal held there "
+        f"(last: {est['last_refusal']})"])

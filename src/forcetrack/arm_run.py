@@ -111,6 +111,7 @@ def simulate_arm(sc: Any, *, trace: bool = False, log: str | Path | None = None,
                     realtime=clk.realtime_note if not isinstance(clk, SimClock) else None)
     res.safety = {**out.safety, "check": check}
     res.surface = task.surface_map
+    res.estimate = task.estimate_summary()
     if stop is not None:
         res.safety.setdefault("t", out.t_end)
         raise SafetyStop(str(stop), partial=res)

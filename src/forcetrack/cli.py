@@ -267,6 +267,10 @@ def _report_arm(sc: Any, res: Any, out: Path, log: Path, json_path: str | None) 
     _print_metrics(sc.name, res.metrics, res.wall_time)
     if res.realtime is not None:
         click.echo(f"real time: {res.realtime}", err=True)
+    est = (res.estimate or {}).get("normal")
+    if est and est["refusals"]:  # the estimator said no: where, the told normal held
+        click.echo(f"surface estimate: refused {est['refusals']} period(s) in contact, the told normal held there "
+                   f"(last: {est['last_refusal']})", err=True)
     written = [log]
     if res.trace is not None and len(res.trace.t) > 1:
         written.append(plot_arm_run(res.trace, out / f"{sc.name}.png", title=sc.name))

@@ -64,6 +64,9 @@ class RunResult:
     realtime: str | None = None
     #: an arm run with ``workpiece.learn_surface``: the ``sensing.surface_map.SurfaceMap`` it learned
     surface: Any = None
+    #: an arm run that estimates the surface (``workpiece.estimate_normal``, ``reference =
+    #: 'estimated'``): ``task.polishing.PolishingTask.estimate_summary``
+    estimate: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (docs/json.md): ``scenario`` (its name), ``metrics``, ``wall_time`` (s) and
@@ -78,4 +81,6 @@ class RunResult:
             out["realtime"] = self.realtime
         if self.surface is not None:
             out["surface"] = self.surface.summary()
+        if self.estimate is not None:
+            out["estimate"] = self.estimate
         return out

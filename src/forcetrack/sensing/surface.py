@@ -102,6 +102,7 @@ class NormalEstimator:
         self.why = "no contact yet"
         self.updates = 0  # periods the estimate was updated from the contact
         self.refusals = 0  # periods in contact it refused (too light, too noisy)
+        self.last_refusal: str | None = None  # why it last refused, if it did
         self._points: list[tuple[float, Vec]] = []  # (travel, contact point), every >= baseline / 8
         self._travel = 0.0
         self._acc = self._w = 0.0  # sigma's average of squared deviations, and its weight so far
@@ -175,7 +176,13 @@ class NormalEstimator:
         self.updates += 1
         return self.n
 
+    def summary(self) -> dict[str, Any]:
+        """What the estimate did over the run: ``updates`` (periods it was updated from the
+        contact), ``refusals`` (periods in contact it refused, the told normal held there) and
+        ``last_refusal`` (why, or None)."""
+        return {"updates": self.updates, "refusals": self.refusals, "last_refusal": self.last_refusal}
+
     def _refuse(self, why: str, n_told: Vec, step: float) -> None:
-        self.valid, self.why = False, why
+        self.valid, self.why, self.last_refusal = False, why, why
         self.refusals += 1
         self.n = _toward(self.n, n_told, step)  # back to the told normal, at the rate limit

@@ -187,6 +187,16 @@ class PolishingTask:
         self._last = (math.nan, None)  # frame()'s cache: the surface moved
         return X_s
 
+    def estimate_summary(self) -> dict[str, Any] | None:
+        """What the task estimated of the surface (None: nothing): ``normal``, the estimator's
+        summary (``sensing.surface.NormalEstimator.summary``) or None, and ``contact_shift`` (m,
+        how far the told surface moved into the part at the approach's touch:
+        :meth:`rebase_at_contact`) or None."""
+        if self.estimator is None and self.rebase_K is None:
+            return None
+        return {"normal": self.estimator.summary() if self.estimator is not None else None,
+                "contact_shift": self.contact_shift if self.rebase_K is not None else None}
+
     def learn_surface(self, surface_map: Any) -> None:
         """Keep the surface the contact finds along the path in ``surface_map``
         (``sensing.surface_map.SurfaceMap``): each period in the dwell and the track, the contact
