@@ -219,8 +219,7 @@ def test_the_learning_pass_runs_past_the_paths_start_and_the_next_pass_tracks_as
         return run(sc)
 
     monkeypatch.setattr(B, "arm_run", spy)
-    maps = B._LearnedMaps(tuned, 12.0)
-    try:
+    with B._LearnedMaps(tuned, 12.0) as maps:
         lead = maps.path("freeform-2-estimated")
         row = cat["freeform-2-learned"]
         base = B.arm_scenario(row, "oiac-plus", tuned["oiac-plus"], 12.0)
@@ -231,8 +230,6 @@ def test_the_learning_pass_runs_past_the_paths_start_and_the_next_pass_tracks_as
         r0.surface.save(own)
         told = {p: run(base.with_overrides({"workpiece.reference": "map", "workpiece.reference_map": p}))[0].metrics
                 for p in (lead, own)}
-    finally:
-        maps.close()
     oracle = run(B.arm_scenario(row, "oracle", tuned["oracle"], 12.0))[0].metrics
     assert told[lead]["force_error_rms"] < 0.6 * told[own]["force_error_rms"], told
     assert told[lead]["force_error_rms"] <= 1.2 * oracle["force_error_rms"], (told[lead], oracle)

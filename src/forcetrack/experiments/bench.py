@@ -460,38 +460,6 @@ def noise_repeats(sc: Scenario) -> int:
     return NOISE_REPEATS if (sc.sensor.noise_std > 0 or sc.sensor.accuracy > 0) else 1
 
 
-def run_bench(plant: str = "axis", quick: bool = False, laws: Sequence[str] | None = None,
-              progress: Callable[[float, str], None] | None = None,
-              tuned_path: str | Path | None = None, scenarios: Sequence[str] | None = None) -> BenchResult:
-    """Run the catalog x laws; quick: 4 s runs (axis) / 3 s (arm) instead of the full durations.
-    ``tuned_path``: the tuned parameters to use (:func:`load_tuned`; None: the packaged ones);
-    ``scenarios``: catalog names to run (None: all the plant runs)."""
-    from ..errors import ForcetrackError
-
-    laws = list(laws or LAWS)
-    if scenarios is not None:
-        unknown = sorted(set(scenarios) - {bs.name for bs in CATALOG})
-        if unknown:
-            raise ForcetrackError(f"run_bench: unknown scenario(s) {', '.join(unknown)}; the catalog has "
-                                  + ", ".join(bs.name for bs in CATALOG))
-    tuned = load_tuned(plant, tuned_path)
-    res = BenchResult(plant, quick, tuned_file=None if tuned_path is None else str(tuned_path))
-    t0 = time.perf_counter()
-    catalog = [bs for bs in CATALOG if (bs.axis if plant == "axis" else bs.arm is not None)
-               and (scenarios is None or bs.name in scenarios)]
-    steps = {law: 0 for law in laws}
-    wall = {law: 0.0 for law in laws}
-    total = len(catalog) * len(laws)
-    maps = _LearnedMaps(tuned, 3.0 if quick else 12.0)
-    try:
-        _bench_rows(res, catalog, laws, plant, quick, tuned, steps, wall, total, progress, maps)
-    finally:
-        maps.close()
-    res.steps_per_second = {law: steps[law] / wall[law] for law in laws if wall[law] > 0}
-    res.wall_time = time.perf_counter() - t0
-    return res
-
-
 #: m the pass that learns a ``learn_from`` row's surface runs past each end of the row's path
 #: (its ``path.margin`` less this). Started off the normal by theta, a pad of radius r touches
 #: r sin(theta) ahead of its centre (4.6 mm on freeform-2). The next pass, standing on the normal,
@@ -522,47 +490,73 @@ class _LearnedMaps:
             self._paths[name] = str(r.surface.save(Path(self._dir.name) / f"{name}-surface.csv"))
         return self._paths[name]
 
-    def close(self) -> None:
+    def __enter__(self) -> "_LearnedMaps":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
         if self._dir is not None:
             self._dir.cleanup()
 
 
-def _bench_rows(res: BenchResult, catalog: Sequence[BenchScenario], laws: Sequence[str], plant: str, quick: bool,
-                tuned: Mapping[str, Mapping[str, Any]], steps: dict[str, int], wall: dict[str, float], total: int,
-                progress: Callable[[float, str], None] | None, maps: _LearnedMaps) -> None:
-    k = 0
-    for bs in catalog:
-        for law in laws:
-            params = tuned.get(law, {})
-            if plant == "axis":
-                sc = bench_scenario(bs, law, params, 4.0 if quick else None)
-                reps = noise_repeats(sc)
-                t1 = time.perf_counter()
-                b = simulate_batch(sc, members=reps)
-                wall[law] += time.perf_counter() - t1
-                steps[law] += sc.n_steps * reps
-                m = {key: to_json_value(np.mean(v)) for key, v in b.metrics.items()}
-            else:
-                sc = arm_scenario(bs, law, params, 3.0 if quick else 12.0)
-                if bs.learn_from:  # told the surface oiac-plus learned on that row
-                    sc = sc.with_overrides({"workpiece.reference": "map",
-                                            "workpiece.reference_map": maps.path(bs.learn_from)})
-                reps = 1
-                r, stop = arm_run(sc)
-                wall[law] += r.wall_time
-                steps[law] += int(round(sc.run.duration / sc.run.Ts))
-                m = dict(r.metrics)
-            row = {"scenario": bs.name, "law": law, "metrics": m, "F_d": sc.controller.F_d,
-                   "resolution": sc.sensor.resolution, "K_e_nominal": sc.controller.K_e_nominal,
-                   "K_e": sc.environment.K_e, "tuned": params}
-            if plant != "axis" and stop:
-                row["safety_stop"] = {k: stop.get(k) for k in ("rule", "t", "value", "limit")}
-            if reps > 1:
-                row["repeats"] = reps
-            res.results.append(row)
-            k += 1
-            if progress:
-                progress(k / total, f"{bs.name} / {law}")
+def run_bench(plant: str = "axis", quick: bool = False, laws: Sequence[str] | None = None,
+              progress: Callable[[float, str], None] | None = None,
+              tuned_path: str | Path | None = None, scenarios: Sequence[str] | None = None) -> BenchResult:
+    """Run the catalog x laws; quick: 4 s runs (axis) / 3 s (arm) instead of the full durations.
+    ``tuned_path``: the tuned parameters to use (:func:`load_tuned`; None: the packaged ones);
+    ``scenarios``: catalog names to run (None: all the plant runs)."""
+    from ..errors import ForcetrackError
+
+    laws = list(laws or LAWS)
+    if scenarios is not None:
+        unknown = sorted(set(scenarios) - {bs.name for bs in CATALOG})
+        if unknown:
+            raise ForcetrackError(f"run_bench: unknown scenario(s) {', '.join(unknown)}; the catalog has "
+                                  + ", ".join(bs.name for bs in CATALOG))
+    tuned = load_tuned(plant, tuned_path)
+    res = BenchResult(plant, quick, tuned_file=None if tuned_path is None else str(tuned_path))
+    t0 = time.perf_counter()
+    catalog = [bs for bs in CATALOG if (bs.axis if plant == "axis" else bs.arm is not None)
+               and (scenarios is None or bs.name in scenarios)]
+    steps = {law: 0 for law in laws}
+    wall = {law: 0.0 for law in laws}
+    total = len(catalog) * len(laws)
+    with _LearnedMaps(tuned, 3.0 if quick else 12.0) as maps:
+        k = 0
+        for bs in catalog:
+            for law in laws:
+                params = tuned.get(law, {})
+                if plant == "axis":
+                    sc = bench_scenario(bs, law, params, 4.0 if quick else None)
+                    reps = noise_repeats(sc)
+                    t1 = time.perf_counter()
+                    b = simulate_batch(sc, members=reps)
+                    wall[law] += time.perf_counter() - t1
+                    steps[law] += sc.n_steps * reps
+                    m = {key: to_json_value(np.mean(v)) for key, v in b.metrics.items()}
+                else:
+                    sc = arm_scenario(bs, law, params, 3.0 if quick else 12.0)
+                    if bs.learn_from:  # told the surface oiac-plus learned on that row
+                        sc = sc.with_overrides({"workpiece.reference": "map",
+                                                "workpiece.reference_map": maps.path(bs.learn_from)})
+                    reps = 1
+                    r, stop = arm_run(sc)
+                    wall[law] += r.wall_time
+                    steps[law] += int(round(sc.run.duration / sc.run.Ts))
+                    m = dict(r.metrics)
+                row = {"scenario": bs.name, "law": law, "metrics": m, "F_d": sc.controller.F_d,
+                       "resolution": sc.sensor.resolution, "K_e_nominal": sc.controller.K_e_nominal,
+                       "K_e": sc.environment.K_e, "tuned": params}
+                if plant != "axis" and stop:
+                    row["safety_stop"] = {k: stop.get(k) for k in ("rule", "t", "value", "limit")}
+                if reps > 1:
+                    row["repeats"] = reps
+                res.results.append(row)
+                k += 1
+                if progress:
+                    progress(k / total, f"{bs.name} / {law}")
+    res.steps_per_second = {law: steps[law] / wall[law] for law in laws if wall[law] > 0}
+    res.wall_time = time.perf_counter() - t0
+    return res
 
 
 def _fmt(v: Any, nd: int = 3) -> str:

@@ -94,7 +94,10 @@ class SurfaceMap:
         C = (float(tcp[0]) + r * up[0], float(tcp[1]) + r * up[1], float(tcp[2]) + r * up[2])
         n0, n1, n2 = float(n[0]), float(n[1]), float(n[2])
         f0, f1, f2 = float(f[0]), float(f[1]), float(f[2])
-        if not (n2 > 1e-6 and all(math.isfinite(v) for v in (*C, n0, n1, f0, f1, f2))):
+        # finite: a finite sum has no inf or NaN in it (one that overflows is checked entry by entry)
+        isf = math.isfinite
+        if not (n2 > 1e-6 and (isf(C[0] + C[1] + C[2] + n0 + n1 + f0 + f1 + f2)
+                               or all(isf(v) for v in (*C, n0, n1, f0, f1, f2)))):
             return False
         self._pts.append((C[0], C[1], C[2], f0, f1, f2, n0, n1, n2))
         self._built = None
