@@ -147,6 +147,80 @@ def test_told_flat_draws_the_told_surface(tmp_path: Path) -> None:
     assert told.triangles[0].color.a < 1
 
 
+def _told_points(update) -> np.ndarray:
+    from foxglove.messages import SceneUpdate
+
+    sch = SceneUpdate.get_schema()
+    ents = {e.id: e for e in decode(sch.name, sch.data, update.encode()).entities}
+    return np.array([(p.x, p.y, p.z) for p in ents["told surface"].triangles[0].points])
+
+
+def test_told_offset_draws_the_told_surface_off_the_part() -> None:
+    """The told surface is where the task puts it: told the real part 3 mm off it
+    (``workpiece.reference_offset``), it is drawn 3 mm out along the part's normal (before, it was
+    not drawn at all: the same surface as the part)."""
+    import forcetrack as ft
+    from foxglove.messages import SceneUpdate
+
+    from forcetrack.runtime.build import make_task
+    from forcetrack.view.scene import ArmScene
+
+    sc = ft.load_scenario("paper-ur5e-curved", {"workpiece.reference_offset": 0.003})
+    task = make_task(sc)
+    scene = ArmScene.for_scenario(sc, task)
+    pts = _told_points(scene.static_scene(0.0))
+    assert max(pts[:, 2]) == pytest.approx(0.203, abs=1e-12)  # the apex, 3 mm above the part's
+    # every point 3 mm off the part along its normal: the task's frame at the same point
+    part = task.told
+    for w in pts[::97]:
+        x, y, _ = part.to_local(w)
+        # the point came from the part's point (u, v) moved by 3 mm along n: find (u, v) back
+        u, v = x, y
+        for _ in range(20):
+            f, n = part.height_normal(u, v)
+            u, v = x - 0.003 * n[0], y - 0.003 * n[1]
+        f, n = part.height_normal(u, v)
+        q = part.to_world((u + 0.003 * n[0], v + 0.003 * n[1], f + 0.003 * n[2]))
+        assert np.allclose(q, w, atol=1e-9)
+    # a row's told_offset moves it; the same offset again, or none logged (NaN), does not
+    moved = scene.move_told(0.001, 1.0)
+    assert max(_told_points(moved)[:, 2]) == pytest.approx(0.201, abs=1e-12)
+    assert scene.move_told(0.001, 1.1) is None and scene.move_told(float("nan"), 1.2) is None
+    assert max(_told_points(scene.static_scene(2.0))[:, 2]) == pytest.approx(0.201, abs=1e-12)
+    sch = SceneUpdate.get_schema()
+    gone = decode(sch.name, sch.data, scene.move_told(0.0, 3.0).encode())  # back on the part: deleted
+    assert not gone.entities and [d.id for d in gone.deletions] == ["told surface"]
+    with pytest.raises(ValueError, match="told_offset"):
+        ArmScene(scene.model, [0], 0, -1, -1, None, told_offset=float("inf"))
+
+
+def test_estimated_run_log_moves_the_told_surface_to_the_contact(tmp_path: Path) -> None:
+    """``reference = 'estimated'``: at the approach's touch the told plane moves to the contact
+    (``PolishingTask.rebase``). The log's told_offset says so (0 before, -contact_shift after), and
+    the MCAP's scene topic carries the moved told surface, stamped at the first row due after it."""
+    js = tmp_path / "r.json"
+    assert main(["run", "--out", str(tmp_path), "--json", str(js), "--set", "workpiece.reference=estimated",
+                 "--set", "run.duration=2.5"]) == 0
+    shift = json.loads(js.read_text())["estimate"]["contact_shift"]
+    assert 0.004 < shift < 0.012  # the curved part's start lies below the told plane
+    data = read_mcap_log(tmp_path / "paper-ur5e-curved.mcap")
+    off = np.asarray(data["told_offset"])
+    assert off[0] == 0.0 and off[-1] == pytest.approx(-shift, abs=1e-15)
+    assert set(np.unique(off)) == {0.0, off[-1]}  # one move, at the touch
+    t_move = data["t"][int(np.argmax(off != 0.0))]
+    channels, schemas, msgs = _mcap(tmp_path / "paper-ur5e-curved.mcap")
+    sch = {ch.topic: schemas[ch.schema_id] for ch in channels.values()}[TOPIC_SCENE]
+    scenes = [(lt, decode(sch.name, sch.data, p)) for t, lt, p in msgs if t == TOPIC_SCENE]
+    assert len(scenes) == 2  # the static scene, then the told surface moved
+    (lt0, static), (lt1, moved) = scenes
+    ents = {e.id: e for e in static.entities}
+    z0 = {round(p.z, 12) for p in ents["told surface"].triangles[0].points}
+    assert z0 == {0.2}  # the told plane where the scenario tells it: at the part's apex
+    (told,) = moved.entities
+    assert told.id == "told surface" and 0.0 <= lt1 * 1e-9 - t_move <= 1.0 / SCENE_RATE + 1e-9
+    assert {round(p.z, 12) for p in told.triangles[0].points} == {round(0.2 - shift, 12)}
+
+
 def test_a_killed_run_keeps_its_3d_messages(default_run: Path, tmp_path: Path) -> None:
     """The file cut in the middle (a SIGKILL): the rows and the 3D messages of its complete chunks
     are still read front to back."""
@@ -263,6 +337,41 @@ def test_live_server_serves_the_run_to_a_client() -> None:
     # live messages carry the wall clock: log times are now, not the run's time
     assert abs(state[-1][0] * 1e-9 - arrivals[-1]) < 5.0
     assert len(r.on(TOPIC_SCENE)) >= 1 and len(r.on(TOPIC_FORCE)) >= 20
+
+
+def test_live_view_moves_the_told_surface_at_the_contact() -> None:
+    """Live, on the wall clock: the told plane of ``reference = 'estimated'`` is drawn where the
+    scenario tells it until the approach's touch, and from then on where the contact put it (the
+    publisher's scene follows the rows' told_offset)."""
+    import base64
+
+    import forcetrack as ft
+    from forcetrack.arm_run import simulate_arm
+
+    sc = ft.load_scenario("paper-ur5e-curved", {"run.duration": 3.0, "workpiece.reference": "estimated"})
+    live = LiveView(ARM_COLUMNS, ARM_UNITS, port=0).start()
+    got: dict = {}
+    th = threading.Thread(target=lambda: got.setdefault("r", collect(live.url, 20.0)), daemon=True)
+    th.start()
+    try:
+        res = simulate_arm(sc, live=live, clock="wall")
+    finally:
+        live.close()
+    th.join(timeout=30)
+    shift = res.estimate["contact_shift"]
+    assert 0.004 < shift < 0.012
+    r = got["r"]
+    ch = r.channel(TOPIC_SCENE)
+    schema = base64.b64decode(ch["schema"])
+    heights = []  # the told surface's heights, in the order the client got them
+    for _, payload, _ in r.on(TOPIC_SCENE):
+        for e in decode(ch["schemaName"], schema, payload).entities:
+            if e.id == "told surface":
+                heights.append({round(p.z, 12) for p in e.triangles[0].points})
+    # (a client that subscribes late may see the told plane only once it has moved)
+    moved = {round(0.2 - shift, 12)}
+    first = heights.index(moved)
+    assert all(h == {0.2} for h in heights[:first]) and all(h == moved for h in heights[first:])
 
 
 def test_live_port_taken_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:

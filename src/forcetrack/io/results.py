@@ -16,10 +16,12 @@ import numpy as np
 __all__ = ["Trace", "RunResult", "TRACE_COLUMNS", "TRACE_UNITS", "ARM_COLUMNS", "ARM_UNITS"]
 
 #: Columns of a robot run's log and trace (``runtime.loop``), one row per control period.
-ARM_COLUMNS = ("t", "phase", "tau", "X_e", "X_d", "X_t", "X_a", "F_true", "F", "F_ctrl", "dF", "F_d",
-               "K_star", "q", "tcp_pos", "tcp_quat", "wrench", "period_start", "compute", "late")
+ARM_COLUMNS = ("t", "phase", "tau", "X_e", "told_offset", "X_d", "X_t", "X_a", "F_true", "F", "F_ctrl", "dF",
+               "F_d", "K_star", "q", "tcp_pos", "tcp_quat", "wrench", "period_start", "compute", "late")
 #: Their units.
-ARM_UNITS = {"t": "s", "phase": "index into PHASES", "tau": "s", "X_e": "m", "X_d": "m", "X_t": "m",
+ARM_UNITS = {"t": "s", "phase": "index into PHASES", "tau": "s", "X_e": "m",
+             "told_offset": "m (along the told surface's outward normal)",
+             "X_d": "m", "X_t": "m",
              "X_a": "m", "F_true": "N", "F": "N", "F_ctrl": "N", "dF": "N", "F_d": "N", "K_star": "N/m",
              "q": "rad", "tcp_pos": "m", "tcp_quat": "w, x, y, z", "wrench": "N, N m (base frame)",
              "period_start": "s (wall clock since start; 0 on the sim clock)", "compute": "s", "late": "s"}

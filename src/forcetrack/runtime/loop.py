@@ -339,6 +339,7 @@ def run_task(backend: Backend, task: PolishingTask, ctl: ControlSpec, *, clock: 
                 K = law.stiffness_estimate(state)
                 row = {"t": t, "phase": float(phase), "tau": tau,
                        "X_e": truth(pt, n) if truth is not None else math.nan, "X_e_told": ref.X_e,
+                       "told_offset": getattr(task, "offset", math.nan),
                        "X_d": ref.X_d, "Xdot_d": ref.Xdot_d,
                        "X_t": X_cmd, "X_a": X_a, "F_true": st.F_true, "F": F_read, "F_ctrl": F_ctrl,
                        "dF": getattr(state, "dF", math.nan), "F_d": F_d,

@@ -315,6 +315,9 @@ def _publisher(conn: Conn, shm_name: str, columns: list[str], units: dict[str, s
                 ns = time.time_ns()
                 state.log({c: _json_value(v) for c, v in values.items()}, log_time=ns)
                 if scene is not None and "q" in values:
+                    moved = scene.move_told(values.get("told_offset", math.nan), now)
+                    if moved is not None:  # the told surface moved (the contact's rebase)
+                        scene_ch.log(moved, log_time=ns)
                     tf.log(scene.transforms(now, values["q"]), log_time=ns)
                     F_d = float(values.get("F_d", math.nan))
                     force.log(scene.force_arrow(now, force_of(values), F_d), log_time=ns)

@@ -12,7 +12,10 @@ one the controller is told); it turns a log row (``io.results.ARM_COLUMNS``: ``t
 - ``/forcetrack/scene`` (``foxglove.SceneUpdate``), written once at the start: the arm's geoms on
   their bodies' frames (``frame_locked``: they move with the transforms), the part's surface (a
   triangle mesh from its height function, in the world frame), the told surface where it differs
-  (translucent), and the pad.
+  (translucent; where the task has it: moved along its normal by the row's ``told_offset``, the
+  scenario's ``workpiece.reference_offset`` and, with ``reference = 'estimated'``, the move to the
+  approach's contact), and the pad. When ``told_offset`` changes, the told surface is written again
+  (the same entity id: Foxglove replaces it).
 - ``/forcetrack/force`` (``foxglove.SceneUpdate``): the contact force on the tcp frame, an arrow
   along the tool axis into the part whose length is 0.1 m per F_d (the true force where the backend
   knows it, else the measured one), beside a thin grey arrow of F_d.
@@ -42,6 +45,8 @@ SCENE_RATE = 50.0
 WORLD, TCP = "world", "tcp"
 #: m of arrow per F_d of force
 ARROW_PER_FD = 0.1
+#: the told surface's entity id in the scene
+TOLD_ID = "told surface"
 #: grid of the part's surface mesh (along x, along y)
 SURFACE_GRID = (61, 31)
 
@@ -72,11 +77,13 @@ class ArmScene:
     ``qpos_adr``: the arm joints' qpos addresses (the order of the log's ``q``); ``tcp_site``,
     ``pad_geom``, ``part_geom`` (-1: none): ids in the model; ``part``: the real part
     (``plants.parts.Part``), ``told``: the surface the controller is told (drawn where it differs);
-    ``rate``: Hz of simulated time for transforms and the force arrow.
+    ``told_offset``: m, how far the told surface stands off ``told`` along its outward normal (the
+    task's ``offset``: ``task.polishing.PolishingTask.frame``); ``rate``: Hz of simulated time for
+    transforms and the force arrow.
     """
 
     def __init__(self, model: Any, qpos_adr: Iterable[int], tcp_site: int, pad_geom: int, part_geom: int,
-                 part: Any, told: Any = None, rate: float = SCENE_RATE) -> None:
+                 part: Any, told: Any = None, rate: float = SCENE_RATE, told_offset: float = 0.0) -> None:
         import mujoco
 
         self._mj = mujoco
@@ -85,6 +92,9 @@ class ArmScene:
         self.qpos_adr = np.asarray(list(qpos_adr), dtype=int)
         self.tcp_site, self.pad_geom, self.part_geom = int(tcp_site), int(pad_geom), int(part_geom)
         self.part, self.told = part, told
+        self.told_offset = float(told_offset)
+        if not math.isfinite(self.told_offset):
+            raise ValueError(f"told_offset = {told_offset}: must be a finite number of m")
         if not rate > 0:
             raise ValueError(f"rate = {rate}: must be > 0 Hz")
         self.period = 1.0 / float(rate)
@@ -104,7 +114,7 @@ class ArmScene:
         the task's told surface)."""
         arm = backend.arm
         return cls(backend.model, arm.qpos_adr, arm.tcp_site, backend.pad_geom, backend.part_geom,
-                   backend.part, task.told, rate)
+                   backend.part, task.told, rate, float(getattr(task, "offset", 0.0)))
 
     @classmethod
     def for_scenario(cls, sc: Any, task: Any = None, rate: float = SCENE_RATE) -> "ArmScene":
@@ -133,7 +143,12 @@ class ArmScene:
             return []
         out: list[tuple[str, Any]] = []
         if first:
+            self.move_told(row.get("told_offset", self.told_offset), t)
             out.append((TOPIC_SCENE, self.static_scene(t)))
+        else:
+            moved = self.move_told(row.get("told_offset", self.told_offset), t)
+            if moved is not None:
+                out.append((TOPIC_SCENE, moved))
         out.append((TOPIC_TF, self.transforms(t, row["q"])))
         out.append((TOPIC_FORCE, self.force_arrow(t, force_of(row), float(np.ravel(row.get("F_d", math.nan))[0]))))
         return out
@@ -189,6 +204,35 @@ class ArmScene:
                                        fm.KeyValuePair(key="F_d", value=f"{F_d:.4g} N")])
         return fm.SceneUpdate(entities=[ent])
 
+    def move_told(self, offset: Any, t: float) -> Any:
+        """The told surface at ``offset`` (m along its normal; a log row's ``told_offset``) from
+        time ``t`` (s) on: None where it does not move (the same offset, or a NaN or an infinity: not
+        logged, or not a place), else
+        the ``foxglove.SceneUpdate`` of the told surface moved (the same entity id, which Foxglove
+        replaces; a deletion where it is back on the real part), and the static scene is rebuilt
+        with it on its next call."""
+        o = float(np.ravel(offset)[0])
+        if not math.isfinite(o) or o == self.told_offset:
+            return None
+        self.told_offset = o
+        self._static = None
+        fm = _messages()
+        stamp = _stamp(t)
+        told = self._told_entity(stamp)
+        if told is None:
+            return fm.SceneUpdate(deletions=[fm.SceneEntityDeletion(
+                timestamp=stamp, type=fm.SceneEntityDeletionType.MatchingId, id=TOLD_ID)])
+        return fm.SceneUpdate(entities=[told])
+
+    def _told_entity(self, stamp: Any) -> Any:
+        """The told surface's entity, or None where it is the real part in place (drawn as the part)."""
+        if self.part is None or self.told is None:
+            return None
+        if self.told_offset == 0.0 and _same_surface(self.part, self.told):
+            return None
+        return _surface_entity(self.told, TOLD_ID, _messages().Color(r=0.2, g=0.5, b=0.9, a=0.35), stamp,
+                               self.told_offset)
+
     def static_scene(self, t: float) -> Any:
         """``foxglove.SceneUpdate``: the arm's geoms, the part, the told surface, the pad; built on
         the first call (stamped t, s; about 10 ms, the part's mesh) and the same message after."""
@@ -215,9 +259,9 @@ class ArmScene:
                                        **_group(_geom_primitives(m, self.pad_geom, alpha=1.0))))
         if self.part is not None:
             ents.append(_surface_entity(self.part, "part", fm.Color(r=0.72, g=0.74, b=0.78, a=1.0), stamp))
-            if self.told is not None and not _same_surface(self.part, self.told):
-                ents.append(_surface_entity(self.told, "told surface",
-                                            fm.Color(r=0.2, g=0.5, b=0.9, a=0.35), stamp))
+            told = self._told_entity(stamp)
+            if told is not None:
+                ents.append(told)
         return fm.SceneUpdate(entities=ents)
 
 
@@ -299,14 +343,23 @@ def _same_surface(a: Any, b: Any) -> bool:
     return True
 
 
-def _surface_entity(part: Any, name: str, color: Any, stamp: Any) -> Any:
-    """The part's top surface as a triangle mesh in the world frame (``SURFACE_GRID`` points)."""
+def _offset_point(part: Any, x: float, y: float, offset: float) -> tuple[float, float, float]:
+    """The surface point above part-frame (x, y), ``offset`` (m) along its outward normal, in the
+    part frame: where ``PolishingTask.frame`` puts the told surface."""
+    f, (n0, n1, n2) = part.height_normal(x, y)
+    return x + offset * n0, y + offset * n1, f + offset * n2
+
+
+def _surface_entity(part: Any, name: str, color: Any, stamp: Any, offset: float = 0.0) -> Any:
+    """The part's top surface as a triangle mesh in the world frame (``SURFACE_GRID`` points),
+    ``offset`` m off it along its outward normal."""
     fm = _messages()
     nx, ny = SURFACE_GRID
     xs = np.linspace(-part.length / 2, part.length / 2, nx)
     ys = np.linspace(-part.width / 2, part.width / 2, ny)
+    local = part.point if offset == 0.0 else (lambda x, y: _offset_point(part, x, y, offset))
     pts = [fm.Point3(x=p[0], y=p[1], z=p[2])
-           for p in (part.to_world(part.point(float(x), float(y))) for y in ys for x in xs)]
+           for p in (part.to_world(local(float(x), float(y))) for y in ys for x in xs)]
     idx = []
     for j in range(ny - 1):  # two triangles per grid cell, by vertex index (row-major points)
         for i in range(nx - 1):
@@ -314,5 +367,8 @@ def _surface_entity(part: Any, name: str, color: Any, stamp: Any) -> Any:
             c, d = b + nx, a + nx
             idx += (a, b, c, a, c, d)
     tri = fm.TriangleListPrimitive(pose=_pose((0, 0, 0), (1, 0, 0, 0)), points=pts, color=color, indices=idx)
+    meta = [fm.KeyValuePair(key="kind", value=str(part.kind))]
+    if offset != 0.0:
+        meta.append(fm.KeyValuePair(key="offset", value=f"{offset:.6g} m"))
     return fm.SceneEntity(timestamp=stamp, frame_id=WORLD, id=name, frame_locked=False, triangles=[tri],
-                          metadata=[fm.KeyValuePair(key="kind", value=str(part.kind))])
+                          metadata=meta)
