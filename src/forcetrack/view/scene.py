@@ -142,13 +142,11 @@ class ArmScene:
         if not self.due(t):
             return []
         out: list[tuple[str, Any]] = []
-        if first:
-            self.move_told(row.get("told_offset", self.told_offset), t)
+        moved = self.move_told(row.get("told_offset", self.told_offset), t)
+        if first:  # (the static scene draws the told surface where the row has it)
             out.append((TOPIC_SCENE, self.static_scene(t)))
-        else:
-            moved = self.move_told(row.get("told_offset", self.told_offset), t)
-            if moved is not None:
-                out.append((TOPIC_SCENE, moved))
+        elif moved is not None:
+            out.append((TOPIC_SCENE, moved))
         out.append((TOPIC_TF, self.transforms(t, row["q"])))
         out.append((TOPIC_FORCE, self.force_arrow(t, force_of(row), float(np.ravel(row.get("F_d", math.nan))[0]))))
         return out
